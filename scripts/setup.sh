@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Sets up everything from the project's own files: a local virtual environment with the pinned
+# dependencies (ROS 2 Kilted from pip wheels included), the shimmy_msgs interface package built with
+# colcon, and shimmy_ros installed in development mode. Safe to run again: it skips what is done.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=$PWD
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+  echo "[setup] creating .venv"
+  "$PY" -m venv .venv
+fi
+# shellcheck disable=SC1091
+. .venv/bin/activate
+stamp=.venv/.requirements.sha
+want=$(sha256sum requirements.lock pyproject.toml | sha256sum | cut -d' ' -f1)
+if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+  echo "[setup] installing pinned dependencies (requirements.lock)"
+  python -m pip install -q -r requirements.lock
+  python -m pip install -q --no-deps --no-build-isolation -e .
+  echo "$want" > "$stamp"
+fi
+bash scripts/build_msgs.sh
+echo "[setup] done. Environment: source scripts/env.sh"
