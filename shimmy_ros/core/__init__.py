@@ -1,0 +1,1 @@
+"""ROS-free physics core (numpy/scipy/numba only): parameters, models, integrators, stability."""

@@ -1,0 +1,451 @@
+"""Model configuration: one schema of every parameter, typed immutable objects, YAML loading.
+
+Every physical value is SI and range-checked. The schema (``SCHEMA``) is the single source of
+truth for defaults, units, bounds and descriptions: the YAML loader, the ``--set`` overrides of the
+command line, the ROS parameter descriptors of the nodes and the README's parameter table all come
+from it.
+
+Defaults are Table 1 of the paper, plus what the paper leaves out (see ``model-notes.md``):
+
+* ``tyre.mu`` and ``tyre.F_z`` are not given by the paper. ``tyre.F_z`` defaults to the static
+  front-wheel load ``m_v g l_r / (2 (l_f + l_r))`` and ``tyre.mu`` to the value that
+  ``shimmy calibrate`` computes (least-squares fit of the paper's Hopf speeds 14 and 33 m/s, see
+  :mod:`shimmy_ros.core.calibrate`); a test checks that the default equals the calibration.
+* ``vehicle.d_T`` (half track) defaults to 0.74 m, a B-class value.
+* Units printed in the paper for C_w (N s/m), K_w and K_t (N m), ω_s and ζ_s are wrong; here C_w is
+  N m s/rad, K_w N m/rad, K_t N/m, ω_s = sqrt(K_NES/m_s) in 1/(m s) and ζ_s = C_NES/m_s in 1/s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from shimmy_ros.core.errors import ConfigError
+
+WHEELS = ("FL", "FR", "RL", "RR")
+"""Wheel order used in every per-wheel array of the project."""
+
+MOMENT_ARMS = ("e", "e+R*gamma")
+WHEEL_LOAD_MODELS = ("static", "uniform")
+
+G_DEFAULT = 9.81
+# Static front-wheel load with Table 1's vehicle: m_v g l_r / (2 (l_f + l_r)).
+F_Z_FRONT_DEFAULT = 1230.0 * G_DEFAULT * 1.5 / (2.0 * (1.3 + 1.5))
+# Output of `shimmy calibrate` (mu F_z = 1628.76 N fits the paper's Hopf speeds 14/33 m/s
+# in the least-squares sense on log speed), divided by F_Z_FRONT_DEFAULT. Checked by
+# tests/test_params.py::test_default_mu_is_the_calibration.
+MU_DEFAULT = 0.503941
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One configuration key: default, unit, allowed range and meaning."""
+
+    key: str
+    default: Any
+    unit: str
+    description: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    kind: str = "float"  # float | bool4 | float4 | choice
+    choices: tuple[str, ...] = ()
+    runtime: bool = False  # may change while a simulation runs (ROS node)
+
+    def range_text(self) -> str:
+        if self.kind == "choice":
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.kind == "bool4":
+            return "a list of 4 booleans (FL, FR, RL, RR)"
+        lo = "-inf" if self.lo is None else f"{self.lo:g}"
+        hi = "inf" if self.hi is None else f"{self.hi:g}"
+        left = "(" if self.lo_open or self.lo is None else "["
+        right = ")" if self.hi_open or self.hi is None else "]"
+        txt = f"{left}{lo}, {hi}{right}"
+        if self.unit:
+            txt += f" {self.unit}"
+        if self.kind == "float4":
+            txt = "4 values (FL, FR, RL, RR), each in " + txt
+        return txt
+
+    def check_number(self, value: Any, where: str = "") -> float:
+        name = where or self.key
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{name} = {value!r} is not a number: allowed {self.range_text()}")
+        v = float(value)
+        bad = not math.isfinite(v)
+        if self.lo is not None:
+            bad = bad or (v <= self.lo if self.lo_open else v < self.lo)
+        if self.hi is not None:
+            bad = bad or (v >= self.hi if self.hi_open else v > self.hi)
+        if bad:
+            raise ConfigError(f"{name} = {value!r} is out of range: allowed {self.range_text()}")
+        return v
+
+    def check(self, value: Any) -> Any:
+        """Return the validated value, or raise ConfigError naming key, value and range."""
+        if self.kind == "float":
+            return self.check_number(value)
+        if self.kind == "choice":
+            if value not in self.choices:
+                raise ConfigError(f"{self.key} = {value!r} is not allowed: {self.range_text()}")
+            return value
+        if self.kind in ("bool4", "float4"):
+            if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+                raise ConfigError(f"{self.key} = {value!r} is not a list: allowed {self.range_text()}")
+            items = list(value)
+            if len(items) != 4:
+                raise ConfigError(
+                    f"{self.key} = {value!r} has {len(items)} entries: allowed {self.range_text()}"
+                )
+            if self.kind == "bool4":
+                for i, b in enumerate(items):
+                    if not isinstance(b, bool):
+                        raise ConfigError(
+                            f"{self.key}[{i}] = {b!r} is not a boolean: allowed {self.range_text()}"
+                        )
+                return tuple(items)
+            return tuple(self.check_number(x, f"{self.key}[{i}]") for i, x in enumerate(items))
+        raise AssertionError(self.kind)
+
+
+def _f(key: str, default: float, unit: str, desc: str, lo: float | None = 0.0, hi: float | None = None,
+       lo_open: bool = True, hi_open: bool = False, runtime: bool = False) -> ParamSpec:
+    return ParamSpec(key, default, unit, desc, lo, hi, lo_open, hi_open, runtime=runtime)
+
+
+SCHEMA: tuple[ParamSpec, ...] = (
+    # --- wheel subsystem (Table 1 upper) -------------------------------------------------
+    _f("wheel.m_w", 30.0, "kg", "unsprung wheel mass m_w", hi=1000.0),
+    _f("wheel.J_wz", 6.0, "kg m^2", "wheel inertia about its axis z, J_w,z", hi=1000.0),
+    _f("wheel.J_wy", 1.5, "kg m^2", "wheel spin inertia J_w,y (gyroscopic term)", lo=0.0, lo_open=False,
+       hi=1000.0),
+    _f("wheel.C_w", 36.0, "N m s/rad", "kingpin (steer actuator) rotational damping C_w", lo=0.0,
+       lo_open=False, hi=1e5, runtime=True),
+    _f("wheel.K_w", 8820.0, "N m/rad", "kingpin (steer actuator) rotational stiffness K_w", hi=1e7,
+       runtime=True),
+    _f("wheel.K_t", 40000.0, "N/m", "tyre vertical stiffness K_t (term K_t R r gamma^2)", lo=0.0,
+       lo_open=False, hi=1e8),
+    _f("wheel.R", 0.36, "m", "wheel radius R", hi=2.0),
+    _f("wheel.r", 0.06, "m", "lateral offset wheel centre to kingpin r", lo=0.0, lo_open=False, hi=1.0),
+    _f("wheel.gamma", 0.04, "rad", "kingpin inclination gamma", lo=-0.5, lo_open=False, hi=0.5),
+    # --- tyre -----------------------------------------------------------------------------
+    _f("tyre.sigma", 0.6, "m", "relaxation length sigma (stretched string)", hi=10.0),
+    _f("tyre.a", 0.2, "m", "half contact length a", lo=0.0, lo_open=False, hi=2.0),
+    _f("tyre.e", 0.1, "m", "pneumatic trail e", lo=-1.0, lo_open=False, hi=1.0),
+    _f("tyre.B", 13.0, "1/rad", "Magic Formula stiffness factor B (Eq. 7)", hi=100.0),
+    _f("tyre.C", 1.2, "", "Magic Formula shape factor C (Eq. 7)", hi=3.0),
+    _f("tyre.E", -1.0, "", "Magic Formula curvature factor E (Eq. 7)", lo=-20.0, lo_open=False, hi=1.0),
+    _f("tyre.mu", MU_DEFAULT, "", "tyre-road friction coefficient mu (calibrated, see `shimmy calibrate`)",
+       hi=3.0, runtime=True),
+    _f("tyre.F_z", F_Z_FRONT_DEFAULT, "N", "vertical load of the single-wheel system F_z "
+       "(default: static front load)", hi=1e6),
+    ParamSpec("tyre.moment_arm", "e", "", "lever of the lateral force about the kingpin: 'e' (Eq. 9) "
+              "or 'e+R*gamma' (Eq. 1)", kind="choice", choices=MOMENT_ARMS),
+    # --- NES (Eq. 17-18, 25) --------------------------------------------------------------
+    _f("nes.m_s", 1.0, "kg", "NES mass m_s", hi=100.0),
+    _f("nes.l", 0.3, "m", "NES arm length l", hi=2.0),
+    _f("nes.K_NES", 5.76e8, "N/m^3", "NES cubic stiffness K_NES (= m_s omega_s^2)", lo=0.0, lo_open=False,
+       hi=1e14, runtime=True),
+    _f("nes.C_NES", 9.0, "N s/m", "NES linear damping C_NES (= m_s zeta_s)", lo=0.0, lo_open=False,
+       hi=1e6, runtime=True),
+    _f("nes.delta_k_s", 0.0, "1/s^2", "linear stiffness uncertainty delta k_s (Eq. 25)", lo=-1e6,
+       lo_open=False, hi=1e8, runtime=True),
+    _f("nes.delta_zeta_s", 0.0, "1/s", "linear damping uncertainty delta zeta_s (Eq. 25)", lo=-1e4,
+       lo_open=False, hi=1e6, runtime=True),
+    ParamSpec("nes.enabled", (True, True, True, True), "", "NES active per wheel (FL, FR, RL, RR)",
+              kind="bool4", runtime=True),
+    # --- full vehicle (Table 1 lower) -----------------------------------------------------
+    _f("vehicle.m_v", 1230.0, "kg", "vehicle mass m_v", hi=1e5),
+    _f("vehicle.J_v", 2150.0, "kg m^2", "vehicle yaw inertia J_v", hi=1e6),
+    _f("vehicle.l_f", 1.3, "m", "centre of gravity to front axle l_f", hi=10.0),
+    _f("vehicle.l_r", 1.5, "m", "centre of gravity to rear axle l_r", hi=10.0),
+    _f("vehicle.d_T", 0.74, "m", "half track d_T (left/right contact speeds u -/+ d_T omega_z); 0 gives "
+       "the printed Eq. 27", lo=0.0, lo_open=False, hi=5.0),
+    _f("vehicle.g", G_DEFAULT, "m/s^2", "gravity for the static wheel loads", hi=100.0),
+    ParamSpec("vehicle.wheel_loads", "static", "", "per-wheel vertical load: 'static' (m_v g l_r / "
+              "(2 L) front, m_v g l_f / (2 L) rear) or 'uniform' (tyre.F_z on each wheel)",
+              kind="choice", choices=WHEEL_LOAD_MODELS),
+    # --- simulation -----------------------------------------------------------------------
+    _f("simulation.speed", 20.0, "m/s", "longitudinal speed u = v_x", hi=150.0, runtime=True),
+    _f("simulation.dt", 5e-4, "s", "fixed RK4 step", hi=0.01),
+    ParamSpec("simulation.initial_steer_angle", (0.001, 0.0, 0.0, 0.0), "rad",
+              "initial steer angle theta(0) per wheel (FL, FR, RL, RR); small values reach the "
+              "low-amplitude NES branch, large ones (>~0.01) the high LCO", -1.0, 1.0, kind="float4"),
+    _f("simulation.divergence_limit", 1.5, "rad", "|theta| above which a run is declared diverged",
+       hi=100.0),
+)
+
+SPEC: dict[str, ParamSpec] = {s.key: s for s in SCHEMA}
+ALIASES = {"nes.omega_s": "nes.K_NES", "nes.zeta_s": "nes.C_NES"}
+"""Alternative keys: omega_s = sqrt(K_NES/m_s) [1/(m s)], zeta_s = C_NES/m_s [1/s]."""
+
+
+@dataclass(frozen=True)
+class WheelParams:
+    """Single-wheel system (Eq. 1, 6, 9)."""
+
+    m_w: float
+    J_wz: float
+    J_wy: float
+    C_w: float
+    K_w: float
+    K_t: float
+    R: float
+    r: float
+    gamma: float
+
+    @property
+    def J_w(self) -> float:
+        """J_w = J_w,z + m_w r^2 (Eq. 9)."""
+        return self.J_wz + self.m_w * self.r**2
+
+    @property
+    def k_total(self) -> float:
+        """K_w + K_t R r gamma^2 (Eq. 1) [N m/rad]."""
+        return self.K_w + self.K_t * self.R * self.r * self.gamma**2
+
+    @property
+    def omega_n(self) -> float:
+        return math.sqrt(self.k_total / self.J_w)
+
+
+@dataclass(frozen=True)
+class TyreParams:
+    sigma: float
+    a: float
+    e: float
+    B: float
+    C: float
+    E: float
+    mu: float
+    F_z: float
+    moment_arm: str
+
+    def arm(self, wheel: WheelParams) -> float:
+        """Moment arm d of the lateral force: e (Eq. 9) or e + R gamma (Eq. 1)."""
+        return self.e if self.moment_arm == "e" else self.e + wheel.R * wheel.gamma
+
+    @property
+    def cornering_stiffness(self) -> float:
+        """K_y = mu F_z B C (Sect. 2.2) [N/rad]."""
+        return self.mu * self.F_z * self.B * self.C
+
+
+@dataclass(frozen=True)
+class NesParams:
+    m_s: float
+    l: float
+    K_NES: float
+    C_NES: float
+    delta_k_s: float
+    delta_zeta_s: float
+    enabled: tuple[bool, bool, bool, bool]
+
+    @property
+    def omega_s(self) -> float:
+        """omega_s = sqrt(K_NES/m_s) (Eq. 20)."""
+        return math.sqrt(self.K_NES / self.m_s)
+
+    @property
+    def zeta_s(self) -> float:
+        """zeta_s = C_NES/m_s (Eq. 20) [1/s]."""
+        return self.C_NES / self.m_s
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    m_v: float
+    J_v: float
+    l_f: float
+    l_r: float
+    d_T: float
+    g: float
+    wheel_loads: str
+
+
+@dataclass(frozen=True)
+class SimulationParams:
+    speed: float
+    dt: float
+    initial_steer_angle: tuple[float, float, float, float]
+    divergence_limit: float
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole configuration; immutable. Use :meth:`replace` for a modified copy."""
+
+    wheel: WheelParams
+    tyre: TyreParams
+    nes: NesParams
+    vehicle: VehicleParams
+    simulation: SimulationParams
+    source: str = field(default="built-in defaults", compare=False)
+
+    def flat(self) -> dict[str, Any]:
+        """All keys as ``section.name`` -> value."""
+        out: dict[str, Any] = {}
+        for sec in ("wheel", "tyre", "nes", "vehicle", "simulation"):
+            for k, v in dataclasses.asdict(getattr(self, sec)).items():
+                out[f"{sec}.{k}"] = v
+        return out
+
+    def replace(self, **overrides: Any) -> Config:
+        """Copy with ``{"section.name": value}`` overrides (keys with dots passed via ``**{...}``)."""
+        flat = self.flat()
+        flat.update(_normalise(overrides, flat))
+        return _build(flat, self.source)
+
+    def wheel_loads(self) -> tuple[float, float, float, float]:
+        """Vertical load per wheel (FL, FR, RL, RR) [N]."""
+        v = self.vehicle
+        if v.wheel_loads == "uniform":
+            return (self.tyre.F_z,) * 4
+        L = v.l_f + v.l_r
+        front = v.m_v * v.g * v.l_r / (2 * L)
+        rear = v.m_v * v.g * v.l_f / (2 * L)
+        return (front, front, rear, rear)
+
+
+def _normalise(overrides: Mapping[str, Any], current: Mapping[str, Any]) -> dict[str, Any]:
+    """Check keys (suggest the closest on a typo) and translate alias keys."""
+    out: dict[str, Any] = {}
+    for key, value in overrides.items():
+        if key in ALIASES:
+            target = ALIASES[key]
+            m_s = overrides.get("nes.m_s", current.get("nes.m_s", SPEC["nes.m_s"].default))
+            spec = ParamSpec(key, 0.0, "", "", 0.0, None, False)
+            v = spec.check_number(value)
+            if target in overrides:
+                raise ConfigError(f"{key} and {target} both given: set only one of them")
+            out[target] = m_s * v * v if key == "nes.omega_s" else m_s * v
+            continue
+        if key not in SPEC:
+            close = difflib.get_close_matches(key, list(SPEC) + list(ALIASES), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ConfigError(f"unknown configuration key {key!r}{hint}")
+        out[key] = value
+    return out
+
+
+def _build(flat: Mapping[str, Any], source: str) -> Config:
+    checked = {k: SPEC[k].check(v) for k, v in flat.items()}
+    missing = set(SPEC) - set(checked)
+    if missing:
+        raise ConfigError(f"missing keys: {sorted(missing)}")
+
+    def sec(name: str, cls: type) -> Any:
+        pre = name + "."
+        return cls(**{k[len(pre):]: v for k, v in checked.items() if k.startswith(pre)})
+
+    cfg = Config(
+        wheel=sec("wheel", WheelParams),
+        tyre=sec("tyre", TyreParams),
+        nes=sec("nes", NesParams),
+        vehicle=sec("vehicle", VehicleParams),
+        simulation=sec("simulation", SimulationParams),
+        source=source,
+    )
+    # cross-field rules
+    if cfg.wheel.k_total <= 0:
+        raise ConfigError("wheel.K_w + wheel.K_t*R*r*gamma^2 must be > 0")
+    return cfg
+
+
+def default_config() -> Config:
+    """Built-in defaults (identical to config/shimmy.yaml; a test checks it)."""
+    return _build({s.key: s.default for s in SCHEMA}, "built-in defaults")
+
+
+def flatten_yaml(data: Any, prefix: str = "") -> dict[str, Any]:
+    """``{"wheel": {"m_w": 30}}`` -> ``{"wheel.m_w": 30}``; lists are values."""
+    out: dict[str, Any] = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{prefix or 'configuration'} must be a mapping, got {data!r}")
+    for k, v in data.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(flatten_yaml(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def _ros_unwrap(data: Mapping[str, Any]) -> Mapping[str, Any]:
+    """Accept a ROS params file (``node: {ros__parameters: {...}}``) as well as the plain form."""
+    if len(data) >= 1 and all(isinstance(v, Mapping) and "ros__parameters" in v for v in data.values()):
+        merged: dict[str, Any] = {}
+        for v in data.values():
+            merged.update(v["ros__parameters"])
+        return merged
+    return data
+
+
+def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> Config:
+    """Defaults, then the YAML file (plain or ROS ``ros__parameters`` form), then overrides.
+
+    Keys of the file that belong to a ROS node but not to the model (e.g. ``publish_rate``) are
+    ignored only inside the ROS form; in the plain form every key must be a model key.
+    """
+    flat: dict[str, Any] = {s.key: s.default for s in SCHEMA}
+    source = "built-in defaults"
+    if path is not None:
+        p = Path(path)
+        try:
+            data = yaml.safe_load(p.read_text()) or {}
+        except OSError as err:
+            raise ConfigError(f"cannot read configuration file {p}: {err.strerror}") from err
+        except yaml.YAMLError as err:
+            raise ConfigError(f"configuration file {p} is not valid YAML: {err}") from err
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"configuration file {p} must hold a mapping")
+        ros_form = data is not _ros_unwrap(data)
+        file_flat = flatten_yaml(_ros_unwrap(data))
+        if ros_form:
+            file_flat = {k: v for k, v in file_flat.items() if k in SPEC or k in ALIASES}
+        try:
+            flat.update(_normalise(file_flat, flat))
+        except ConfigError as err:
+            raise ConfigError(f"{p}: {err}") from err
+        source = str(p)
+    if overrides:
+        flat.update(_normalise(overrides, flat))
+    try:
+        return _build(flat, source)
+    except ConfigError as err:
+        if path is not None and not str(err).startswith(str(path)):
+            raise ConfigError(f"{source}: {err}") from err
+        raise
+
+
+def parse_set(items: Iterable[str]) -> dict[str, Any]:
+    """Parse ``key=value`` strings (values in YAML syntax: ``nes.enabled=[true,false,true,true]``)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: expected key=value")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip()] = yaml.safe_load(v)
+        except yaml.YAMLError as err:
+            raise ConfigError(f"--set {item!r}: value is not valid YAML ({err})") from err
+    return out
+
+
+def config_to_yaml(cfg: Config) -> str:
+    """Plain nested YAML of a configuration (what `shimmy config --dump` prints)."""
+    nested: dict[str, dict[str, Any]] = {}
+    for k, v in cfg.flat().items():
+        sec, name = k.split(".", 1)
+        nested.setdefault(sec, {})[name] = list(v) if isinstance(v, tuple) else v
+    return yaml.safe_dump(nested, sort_keys=False)

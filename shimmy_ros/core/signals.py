@@ -1,0 +1,179 @@
+"""Signal analysis shared by the online estimator node and the offline analysis.
+
+* :func:`peak_indices` — the peak rule of Eq. 24: ``|θ_m| > max(|θ_{m−1}|, |θ_{m+1}|)``.
+* :func:`amplitude` — mean of ``|A(t_k)|`` over the peaks (the averages in Eq. 23).
+* :func:`energy_ratio` — ε of Eq. 23 (NES run over the run without NES).
+* :func:`dominant_frequency` — FFT peak (Hann window, parabolic interpolation) [Hz].
+* :func:`envelope_trend` — slope of ln(peak amplitude) over time → growing/steady/decaying.
+* :class:`ShimmyEstimator` — the online, sliding-window form of the same computations, per wheel,
+  with alarm levels and hysteresis. Offline, :func:`estimate_window` gives the same numbers on the
+  same samples (a test checks the two agree).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+TREND_DECAYING, TREND_STEADY, TREND_GROWING = -1, 0, 1
+ALARM_OK, ALARM_WARN, ALARM_SHIMMY = 0, 1, 2
+
+
+def peak_indices(x: np.ndarray) -> np.ndarray:
+    """Indices m with |x_m| > max(|x_{m-1}|, |x_{m+1}|) (Eq. 24)."""
+    a = np.abs(np.asarray(x, dtype=float))
+    if a.size < 3:
+        return np.zeros(0, dtype=int)
+    m = (a[1:-1] > a[:-2]) & (a[1:-1] > a[2:])
+    return np.nonzero(m)[0] + 1
+
+
+def amplitude(x: np.ndarray) -> float:
+    """Mean |peak| of ``x`` (Eq. 23/24); 0 when the signal has no peak."""
+    idx = peak_indices(x)
+    return float(np.mean(np.abs(np.asarray(x)[idx]))) if idx.size else 0.0
+
+
+def energy_ratio(theta_nes: np.ndarray, theta_ref: np.ndarray) -> float:
+    """ε = mean|A_nes| / mean|A_sws| (Eq. 23) over two steady-state signals."""
+    a_ref = amplitude(theta_ref)
+    if a_ref == 0.0:
+        return float("nan")
+    return amplitude(theta_nes) / a_ref
+
+
+def dominant_frequency(x: np.ndarray, dt: float, f_min: float = 0.5) -> float:
+    """Frequency of the largest spectral peak above ``f_min`` [Hz] (Hann window, parabolic
+    interpolation of the log magnitude); 0 for a flat signal."""
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    if n < 8 or not np.any(x != x[0]):
+        return 0.0
+    X = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(n)))
+    f = np.fft.rfftfreq(n, dt)
+    valid = f >= f_min
+    if not np.any(valid):
+        return 0.0
+    k0 = int(np.argmax(np.where(valid, X, -1.0)))
+    if 0 < k0 < len(X) - 1 and X[k0 - 1] > 0 and X[k0 + 1] > 0 and X[k0] > 0:
+        a, b, c = np.log(X[k0 - 1]), np.log(X[k0]), np.log(X[k0 + 1])
+        den = a - 2 * b + c
+        shift = 0.5 * (a - c) / den if den != 0 else 0.0
+        return float((k0 + shift) * (f[1] - f[0]))
+    return float(f[k0])
+
+
+def envelope_trend(t_peaks: np.ndarray, a_peaks: np.ndarray, rate_threshold: float = 0.05) -> tuple[int, float]:
+    """Fit ln|A| = c + r t over the peaks; returns (trend, r [1/s]). |r| < threshold: steady."""
+    a = np.abs(np.asarray(a_peaks, dtype=float))
+    t = np.asarray(t_peaks, dtype=float)
+    ok = a > 0
+    if np.count_nonzero(ok) < 3:
+        return TREND_STEADY, 0.0
+    r = float(np.polyfit(t[ok], np.log(a[ok]), 1)[0])
+    if r > rate_threshold:
+        return TREND_GROWING, r
+    if r < -rate_threshold:
+        return TREND_DECAYING, r
+    return TREND_STEADY, r
+
+
+@dataclass(frozen=True)
+class WindowEstimate:
+    amplitude: float  # rad
+    frequency: float  # Hz
+    trend: int
+    growth_rate: float  # 1/s
+    n_peaks: int
+
+
+def estimate_window(t: np.ndarray, x: np.ndarray, trend_threshold: float = 0.05) -> WindowEstimate:
+    """Amplitude, dominant frequency and trend of one window of samples (offline form)."""
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if t.size < 3:
+        return WindowEstimate(0.0, 0.0, TREND_STEADY, 0.0, 0)
+    idx = peak_indices(x)
+    amp = float(np.mean(np.abs(x[idx]))) if idx.size else 0.0
+    dt = float((t[-1] - t[0]) / (t.size - 1))
+    freq = dominant_frequency(x, dt) if dt > 0 else 0.0
+    tr, r = envelope_trend(t[idx], x[idx], trend_threshold)
+    return WindowEstimate(amp, freq, tr, r, int(idx.size))
+
+
+@dataclass
+class AlarmHysteresis:
+    """Two thresholds each with a separate release level: raise at ``on``, clear below ``off``."""
+
+    warn_on: float
+    warn_off: float
+    shimmy_on: float
+    shimmy_off: float
+    level: int = ALARM_OK
+
+    def update(self, amp: float) -> int:
+        if self.level == ALARM_SHIMMY:
+            if amp < self.shimmy_off:
+                self.level = ALARM_WARN if amp >= self.warn_off else ALARM_OK
+        elif self.level == ALARM_WARN:
+            if amp >= self.shimmy_on:
+                self.level = ALARM_SHIMMY
+            elif amp < self.warn_off:
+                self.level = ALARM_OK
+        else:
+            if amp >= self.shimmy_on:
+                self.level = ALARM_SHIMMY
+            elif amp >= self.warn_on:
+                self.level = ALARM_WARN
+        return self.level
+
+
+@dataclass
+class ShimmyEstimator:
+    """Online per-wheel estimator over a sliding window of ``window`` seconds of steer angle."""
+
+    window: float = 2.0
+    n_wheels: int = 4
+    warn_amplitude: float = 0.005  # rad
+    shimmy_amplitude: float = 0.02  # rad
+    hysteresis: float = 0.8  # release at this fraction of the raise threshold
+    trend_threshold: float = 0.05  # 1/s
+    _t: deque[float] = field(default_factory=deque, init=False, repr=False)
+    _x: deque[np.ndarray] = field(default_factory=deque, init=False, repr=False)
+    _alarms: list[AlarmHysteresis] = field(default_factory=list, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self._t = deque()
+        self._x = deque()
+        h = self.hysteresis
+        self._alarms = [AlarmHysteresis(self.warn_amplitude, h * self.warn_amplitude, self.shimmy_amplitude,
+                                        h * self.shimmy_amplitude) for _ in range(self.n_wheels)]
+
+    def add(self, t: float, steer_angle: np.ndarray) -> None:
+        """Append one sample (time [s], steer angle per wheel [rad]); old samples leave the window."""
+        if self._t and t < self._t[-1]:  # time jumped back (reset of the simulation): start anew
+            self.reset()
+        self._t.append(float(t))
+        self._x.append(np.asarray(steer_angle, dtype=float).copy())
+        while self._t and self._t[0] < t - self.window:
+            self._t.popleft()
+            self._x.popleft()
+
+    def samples(self) -> tuple[np.ndarray, np.ndarray]:
+        if not self._t:
+            return np.zeros(0), np.zeros((0, self.n_wheels))
+        return np.fromiter(self._t, float, len(self._t)), np.vstack(list(self._x))
+
+    def estimate(self) -> list[tuple[WindowEstimate, int]]:
+        """Per wheel: the window estimate and the alarm level after hysteresis."""
+        t, x = self.samples()
+        out = []
+        for i in range(self.n_wheels):
+            est = estimate_window(t, x[:, i] if x.size else np.zeros(0), self.trend_threshold)
+            out.append((est, self._alarms[i].update(est.amplitude)))
+        return out
