@@ -186,6 +186,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
 )
 
 SPEC: dict[str, ParamSpec] = {s.key: s for s in SCHEMA}
+MODEL_SECTIONS = ("wheel", "tyre", "nes", "vehicle", "simulation")
 ALIASES = {"nes.omega_s": "nes.K_NES", "nes.zeta_s": "nes.C_NES"}
 """Alternative keys: omega_s = sqrt(K_NES/m_s) [1/(m s)], zeta_s = C_NES/m_s [1/s]."""
 
@@ -411,8 +412,8 @@ def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | N
             raise ConfigError(f"configuration file {p} must hold a mapping")
         ros_form = data is not _ros_unwrap(data)
         file_flat = flatten_yaml(_ros_unwrap(data))
-        if ros_form:
-            file_flat = {k: v for k, v in file_flat.items() if k in SPEC or k in ALIASES}
+        if ros_form:  # node-specific keys (publish_rate, ...) are not model keys
+            file_flat = {k: v for k, v in file_flat.items() if k.split(".")[0] in MODEL_SECTIONS}
         try:
             flat.update(_normalise(file_flat, flat))
         except ConfigError as err:
