@@ -43,8 +43,9 @@ DEFAULT_CHUNK_SIZE = 768 * 1024
 LIBRARY = f"shimmy_ros recorder (mcap-python {_MCAP_VERSION})"
 #: RMW_DURATION_INFINITE in nanoseconds (what rclpy reports for an unset deadline/lifespan).
 INFINITE_NS = 0x7FFFFFFFFFFFFFFF
-# Message record overhead in a chunk: opcode 1 + length 8 + channel 2 + sequence 4 + 2 times 8.
-_MESSAGE_OVERHEAD = 31
+# Bytes a message adds to a file: its record (opcode 1 + length 8 + channel 2 + sequence 4 + two
+# times 8) and its message index entry (time 8 + offset 8).
+_MESSAGE_OVERHEAD = 31 + 16
 
 HISTORY = {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"}
 RELIABILITY = {0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown", 4: "best_available"}
@@ -419,6 +420,12 @@ class BagWriter:
         info = self._topics.get(topic)
         if info is None:
             raise BagWriterError(f"topic {topic} was not added to bag {self.path}")
+        log_time = int(log_time)
+        publish_time = log_time if publish_time is None else int(publish_time)
+        if not (0 <= log_time < 2**64 and 0 <= publish_time < 2**64):
+            raise BagWriterError(
+                f"{topic}: times must be 0 <= t < 2**64 ns, got log_time={log_time}, publish_time={publish_time}"
+            )
         current = self._files[-1]
         if current.message_count and self._should_split(current, log_time):
             self.split()
@@ -426,13 +433,12 @@ class BagWriter:
         assert self._writer is not None and self._out is not None
         try:
             self._writer.add_message(
-                self._channel_ids[topic], log_time=int(log_time), data=bytes(data),
-                publish_time=int(log_time if publish_time is None else publish_time),
+                self._channel_ids[topic], log_time=log_time, data=bytes(data), publish_time=publish_time
             )
         except OSError as err:
             raise BagWriterError(f"cannot write to {current.path}: {err}") from err
         info.message_count += 1
-        current.note(topic, int(log_time))
+        current.note(topic, log_time)
         pos = self._out.pos
         if pos != self._last_pos:
             self._last_pos = pos

@@ -1,0 +1,342 @@
+"""The ``shimmy`` command line (ROS-free except where a subcommand starts the node suite).
+
+Every subcommand takes ``--config FILE`` (plain or ROS params-file YAML), repeated
+``--set key=value`` overrides with the YAML keys (``--set simulation.speed=25``,
+``--set nes.enabled=[false,false,false,false]``) and ``--json`` for machine-readable output on
+stdout. ``shimmy config`` lists every key with its unit and range.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shimmy_ros.core.errors import ShimmyError
+from shimmy_ros.core.params import SCHEMA, Config, config_to_yaml, load_config, parse_set
+
+DEFAULT_OUT = Path("out")
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("configuration")
+    g.add_argument("--config", metavar="FILE", help="YAML configuration (plain, or the ROS params file "
+                   "config/shimmy.yaml); default: built-in defaults (= config/shimmy.yaml)")
+    g.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
+                   help="override one key, e.g. --set simulation.speed=25 (repeatable; see `shimmy config`)")
+    p.add_argument("--json", action="store_true", help="print machine-readable JSON on stdout")
+
+
+def _cfg(args: argparse.Namespace) -> Config:
+    return load_config(args.config, parse_set(args.set))
+
+
+def _emit(args: argparse.Namespace, data: dict[str, Any], text: str) -> None:
+    if args.json:
+        json.dump(data, sys.stdout, indent=2, default=_json_default)
+        sys.stdout.write("\n")
+    else:
+        print(text)
+
+
+def _json_default(o: object) -> object:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(type(o))
+
+
+# ---------------------------------------------------------------------------------------------
+def cmd_config(args: argparse.Namespace) -> int:
+    cfg = _cfg(args)
+    if args.dump:
+        sys.stdout.write(config_to_yaml(cfg))
+        return 0
+    flat = cfg.flat()
+    rows = [{"key": s.key, "value": flat[s.key], "default": s.default, "unit": s.unit,
+             "range": s.range_text(), "runtime": s.runtime, "description": s.description} for s in SCHEMA]
+    lines = [f"configuration: {cfg.source}", f"{'key':32} {'value':>14}  {'unit':10} range / meaning"]
+    for r in rows:
+        v = r["value"]
+        vs = (",".join(str(x) for x in v) if isinstance(v, tuple) else f"{v:g}" if isinstance(v, float)
+              else str(v))
+        lines.append(f"{r['key']:32} {vs:>14}  {r['unit']:10} {r['range']}; {r['description']}"
+                     + (" [runtime]" if r["runtime"] else ""))
+    _emit(args, {"source": cfg.source, "parameters": rows}, "\n".join(lines))
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from shimmy_ros.core.calibrate import calibrate
+
+    cfg = _cfg(args)
+    cal = calibrate(cfg, args.method)
+    text = (f"calibration ({cal.method}): mu*F_z = {cal.mu_Fz:.2f} N -> tyre.mu = {cal.mu:.6f} "
+            f"for tyre.F_z = {cal.F_z:.1f} N\n"
+            f"  model Hopf speeds: {', '.join(f'{u:.2f}' for u in cal.hopf_speeds)} m/s "
+            f"(paper: {cal.paper_hopf_speeds[0]:g}, {cal.paper_hopf_speeds[1]:g} m/s)\n"
+            f"  model Hopf frequencies: {', '.join(f'{f:.3f}' for f in cal.hopf_frequencies)} Hz "
+            f"(paper band: {cal.paper_band_hz[0]}-{cal.paper_band_hz[1]} Hz)\n"
+            f"  use it: --set tyre.mu={cal.mu:.6f}")
+    _emit(args, cal.to_dict(), text)
+    return 0
+
+
+def _parse_axis(text: str) -> tuple[str, np.ndarray]:
+    try:
+        key, lo, hi, n = text.split(":")
+        return key, np.linspace(float(lo), float(hi), int(n))
+    except ValueError as err:
+        raise ShimmyError(f"axis {text!r}: expected KEY:LO:HI:N, e.g. simulation.speed:1:50:60") from err
+
+
+def cmd_stability(args: argparse.Namespace) -> int:
+    from shimmy_ros.core import stability as st
+
+    cfg = _cfg(args)
+    models = args.model or ["sws", "sws_nes", "fvm_no_nes", "fvm"]
+    result: dict[str, Any] = {"config": cfg.source, "speed_range": [args.u_min, args.u_max], "models": {}}
+    lines = [f"Hopf bifurcations for u in [{args.u_min:g}, {args.u_max:g}] m/s ({cfg.source}):"]
+    for m in models:
+        pts = st.hopf_points(cfg, m, args.u_min, args.u_max)
+        result["models"][m] = [vars(p) for p in pts]
+        desc = ", ".join(f"u = {p.speed:.3f} m/s ({p.direction}, {p.frequency:.3f} Hz)" for p in pts) or "none"
+        lines.append(f"  {m:11} {desc}")
+    u = cfg.simulation.speed
+    ab, w = st.oscillatory_abscissa(st.sws_jacobian(cfg, u, nes=False))
+    lines.append(f"  at u = {u:g} m/s (SWS): leading pair Re = {ab:+.4f} 1/s, f = {w / 2 / np.pi:.3f} Hz")
+    if args.chart or args.default_chart:
+        axes = args.chart or ["simulation.speed:1:50:80", "wheel.K_w:4410:17640:50"]
+        if len(axes) != 2:
+            raise ShimmyError("--chart needs exactly two axes: --chart X_KEY:LO:HI:N --chart Y_KEY:LO:HI:N")
+        (xk, xv), (yk, yv) = (_parse_axis(a) for a in axes)
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        chart_model = models[0]
+        with _progress(len(yv), "stability chart") as bar:
+            chart = st.stability_chart(cfg, xk, xv, yk, yv, chart_model, progress=bar.update)
+        from shimmy_ros.core.plotting import plot_stability_chart
+
+        png = plot_stability_chart(chart, out / "stability_chart.png")
+        (out / "stability_chart.json").write_text(json.dumps(chart.to_dict()))
+        result["chart"] = {"png": str(png), "json": str(out / "stability_chart.json")}
+        lines.append(f"  chart ({chart_model}, {xk} x {yk}): {png}")
+    _emit(args, result, "\n".join(lines))
+    return 0
+
+
+class _progress:
+    """tqdm on stderr (disabled when stderr is not a terminal and SHIMMY_PROGRESS is unset)."""
+
+    def __init__(self, total: int, desc: str) -> None:
+        import os
+
+        from tqdm import tqdm
+
+        disable = not (sys.stderr.isatty() or os.environ.get("SHIMMY_PROGRESS"))
+        self.bar = tqdm(total=total, desc=desc, file=sys.stderr, disable=disable, leave=False)
+
+    def __enter__(self) -> Any:
+        return self.bar
+
+    def __exit__(self, *exc: object) -> None:
+        self.bar.close()
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from shimmy_ros.core import model as md
+    from shimmy_ros.core import signals
+    from shimmy_ros.core.integrate import integrate_fvm, integrate_sws
+    from shimmy_ros.core.plotting import plot_time_history
+
+    cfg = _cfg(args)
+    u = cfg.simulation.speed
+    dt = cfg.simulation.dt
+    T = args.duration
+    window = min(args.window, T / 2)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cases = {"no_nes": False, "nes": True} if args.nes == "both" else {args.nes: args.nes == "nes"}
+    result: dict[str, Any] = {"model": args.model, "speed": u, "dt": dt, "duration": T, "window": window,
+                              "config": cfg.source, "runs": {}}
+    lines = [f"{args.model.upper()} at u = {u:g} m/s, dt = {dt * 1e3:g} ms, {T:g} s "
+             f"(steady state over the last {window:g} s):"]
+    histories = {}
+    for name, nes in cases.items():
+        if args.model == "sws":
+            th0 = args.theta0 if args.theta0 is not None else cfg.simulation.initial_steer_angle[0]
+            x0 = md.sws_initial(th0, 0.0, 0.0, cfg.nes.l)
+            t, h, status = integrate_sws(x0, md.sws_params(cfg, u, nes), dt, T, args.record_dt,
+                                         cfg.simulation.divergence_limit)
+            thetas = {"wheel": h[:, 0]}
+            strokes = {"wheel": h[:, 3] - cfg.nes.l * h[:, 0]}
+            cols = {"t": t, "steer_angle": h[:, 0], "steer_rate": h[:, 1], "slip_angle": h[:, 2],
+                    "nes_stroke": strokes["wheel"]}
+        else:
+            x0 = md.fvm_initial(cfg)
+            if args.theta0 is not None:
+                x0[md.WHEEL_OFFSET] = args.theta0
+                x0[md.WHEEL_OFFSET + 3] = cfg.nes.l * args.theta0
+            en = cfg.nes.enabled if nes else (False,) * 4
+            t, h, status = integrate_fvm(x0, md.fvm_params(cfg, u, en), dt, T, args.record_dt,
+                                         cfg.simulation.divergence_limit)
+            thetas, strokes = {}, {}
+            cols = {"t": t, "v_y": h[:, 0], "yaw_rate": h[:, 1], "x": h[:, 2], "y": h[:, 3], "heading": h[:, 4]}
+            for i, wn in enumerate(("FL", "FR", "RL", "RR")):
+                k = md.WHEEL_OFFSET + 5 * i
+                thetas[wn] = h[:, k]
+                strokes[wn] = h[:, k + 3] - cfg.nes.l * h[:, k]
+                cols[f"{wn}.steer_angle"] = h[:, k]
+                cols[f"{wn}.nes_stroke"] = strokes[wn]
+        steady = t >= t[-1] - window
+        run: dict[str, Any] = {"status": ["ok", "non-finite", "diverged"][status], "wheels": {}}
+        for wn, th in thetas.items():
+            est = signals.estimate_window(t[steady], th[steady])
+            run["wheels"][wn] = {"amplitude_rad": est.amplitude, "frequency_hz": est.frequency,
+                                 "max_stroke_m": float(np.max(np.abs(strokes[wn][steady]))) if nes else 0.0}
+        if args.model == "fvm":
+            run["body"] = {"v_y_amplitude": signals.amplitude(h[steady, 0]),
+                           "yaw_rate_amplitude": signals.amplitude(h[steady, 1]),
+                           "final_lateral_offset_m": float(h[-1, 3])}
+        csv = out / f"simulate_{args.model}_{name}.csv"
+        np.savetxt(csv, np.column_stack(list(cols.values())), delimiter=",", header=",".join(cols),
+                   comments="")
+        run["csv"] = str(csv)
+        histories[name] = (t, thetas, strokes)
+        result["runs"][name] = run
+        w = "; ".join(f"{wn} A = {v['amplitude_rad']:.5f} rad at {v['frequency_hz']:.2f} Hz"
+                      + (f", max |e_y| = {v['max_stroke_m'] * 1e3:.2f} mm" if nes else "")
+                      for wn, v in run["wheels"].items())
+        lines.append(f"  {name:7} [{run['status']}] {w}")
+    if "nes" in result["runs"] and "no_nes" in result["runs"]:
+        ratios = {}
+        for wn in result["runs"]["nes"]["wheels"]:
+            a0 = result["runs"]["no_nes"]["wheels"][wn]["amplitude_rad"]
+            a1 = result["runs"]["nes"]["wheels"][wn]["amplitude_rad"]
+            ratios[wn] = a1 / a0 if a0 > 0 else float("nan")
+        result["energy_ratio_eps"] = ratios
+        lines.append("  eps (Eq. 23, NES / no NES): " + ", ".join(f"{k} {v:.3f}" for k, v in ratios.items()))
+    png = plot_time_history(histories, out / f"simulate_{args.model}.png",
+                            title=f"{args.model.upper()} at u = {u:g} m/s")
+    result["png"] = str(png)
+    lines.append(f"  time history: {png}; CSV: {', '.join(r['csv'] for r in result['runs'].values())}")
+    _emit(args, result, "\n".join(lines))
+    return 0
+
+
+def _delegate(module: str, func: str = "main") -> Callable[[argparse.Namespace], int]:
+    def run(args: argparse.Namespace) -> int:
+        import importlib
+
+        mod = importlib.import_module(module)
+        return int(getattr(mod, func)(list(args.rest)) or 0)
+
+    return run
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """Main job: stability summary, SWS with and without NES, then the default experiment."""
+    base = ["--out", args.out] + sum((["--set", s] for s in args.set), []) + (
+        ["--config", args.config] if args.config else [])
+    rc = main(["stability", "--default-chart"] + base)
+    rc = rc or main(["simulate", "--model", "sws", "--nes", "both", "--duration", "40"] + base)
+    rc = rc or main(["simulate", "--model", "fvm", "--nes", "both", "--duration", "40"] + base)
+    if rc == 0 and not args.no_experiment:
+        try:
+            from shimmy_ros.analysis import pipeline
+        except ImportError as err:  # pragma: no cover - reported, not hidden
+            print(f"experiment pipeline unavailable: {err}", file=sys.stderr)
+            return 1
+        rc = int(pipeline.main([]) or 0)
+    return rc
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="shimmy",
+        description="Wheel shimmy of a by-wire chassis with nonlinear energy sinks (NES): stability, "
+                    "simulation, calibration, recordings and analysis. The ROS 2 nodes are separate "
+                    "executables (chassis_sim, shimmy_estimator, steer_by_wire, recorder, bringup).",
+        epilog="Examples:\n  shimmy stability --default-chart\n"
+               "  shimmy simulate --model fvm --nes both --set simulation.speed=20\n"
+               "  shimmy calibrate --json\n  shimmy config\n"
+               "Units are SI; `shimmy config` lists every key, its unit and allowed range.",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    c = sub.add_parser("config", help="list every configuration key with value, unit and range")
+    _common(c)
+    c.add_argument("--dump", action="store_true", help="print the effective configuration as plain YAML")
+    c.set_defaults(func=cmd_config)
+
+    c = sub.add_parser("calibrate", help="calibrate mu*F_z against the paper's Hopf speeds (14, 33 m/s)")
+    _common(c)
+    c.add_argument("--method", choices=("lsq", "lower"), default="lsq",
+                   help="lsq: least-squares fit of both speeds on log u (default); lower: hit 14 m/s exactly")
+    c.set_defaults(func=cmd_calibrate)
+
+    c = sub.add_parser("stability", help="Hopf speeds and frequencies; stability chart (PNG + JSON)")
+    _common(c)
+    c.add_argument("--model", action="append", choices=("sws", "sws_nes", "fvm", "fvm_no_nes"),
+                   help="model(s) to analyse (repeatable; default all four)")
+    c.add_argument("--u-min", type=float, default=0.5, help="lowest speed [m/s] (default 0.5)")
+    c.add_argument("--u-max", type=float, default=80.0, help="highest speed [m/s] (default 80)")
+    c.add_argument("--chart", action="append", metavar="KEY:LO:HI:N",
+                   help="two axes of a stability chart, e.g. --chart simulation.speed:1:50:80 "
+                        "--chart wheel.K_w:4000:18000:50 (first --model is charted)")
+    c.add_argument("--default-chart", action="store_true", help="the chart u x K_w (as Fig. 3c)")
+    c.add_argument("--out", default=str(DEFAULT_OUT), help="output folder (default out/)")
+    c.set_defaults(func=cmd_stability)
+
+    c = sub.add_parser("simulate", help="simulate SWS or full vehicle with/without NES: amplitudes, CSV, PNG")
+    _common(c)
+    c.add_argument("--model", choices=("sws", "fvm"), default="sws", help="single wheel or full vehicle")
+    c.add_argument("--nes", choices=("nes", "no_nes", "both"), default="both", help="NES on, off or both runs")
+    c.add_argument("--duration", type=float, default=60.0, help="simulated seconds (default 60)")
+    c.add_argument("--window", type=float, default=10.0, help="final window for steady amplitudes [s]")
+    c.add_argument("--theta0", type=float, default=None, help="initial steer angle (FL for fvm) [rad]")
+    c.add_argument("--record-dt", type=float, default=1e-3, help="sampling of the written history [s]")
+    c.add_argument("--out", default=str(DEFAULT_OUT), help="output folder (default out/)")
+    c.set_defaults(func=cmd_simulate)
+
+    for name, module, func, helptext in (
+        ("recover", "shimmy_ros.recording.recover", "main", "recover a recording cut off by a crash"),
+        ("bifurcation", "shimmy_ros.analysis.cli", "bifurcation_main", "bifurcation diagrams from the model"),
+        ("nes-study", "shimmy_ros.analysis.cli", "nes_study_main", "NES tuning and robustness maps"),
+        ("analyse", "shimmy_ros.analysis.cli", "analyse_main", "analyse a recording (bag directory or .mcap)"),
+        ("report", "shimmy_ros.analysis.cli", "report_main", "report: the project's numbers next to the paper's"),
+        ("run-experiment", "shimmy_ros.analysis.pipeline", "main",
+         "run a scripted experiment on the ROS nodes, record it, analyse it"),
+    ):
+        c = sub.add_parser(name, help=helptext, add_help=False)
+        c.add_argument("rest", nargs=argparse.REMAINDER)
+        c.set_defaults(func=_delegate(module, func))
+
+    c = sub.add_parser("demo", help="the main job: stability, simulations, default experiment and report")
+    _common(c)
+    c.add_argument("--out", default=str(DEFAULT_OUT), help="output folder (default out/)")
+    c.add_argument("--no-experiment", action="store_true", help="skip the ROS experiment")
+    c.set_defaults(func=cmd_demo)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ShimmyError as err:
+        print(f"shimmy {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
