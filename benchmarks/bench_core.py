@@ -50,7 +50,10 @@ def main() -> None:
     T_ivp = 0.5 if args.quick else 2.0
     f_ref = ref.fvm_rhs(cfg, u)
 
-    def f_compiled(_t: float, x: np.ndarray, out: np.ndarray = np.zeros(25)) -> np.ndarray:
+    buf = np.zeros(25)
+
+    def f_compiled(_t: float, x: np.ndarray) -> np.ndarray:
+        out = buf
         md.fvm_rhs(x, p, out)
         return out.copy()
 

@@ -250,11 +250,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     rc = rc or main(["simulate", "--model", "sws", "--nes", "both", "--duration", "40"] + base)
     rc = rc or main(["simulate", "--model", "fvm", "--nes", "both", "--duration", "40"] + base)
     if rc == 0 and not args.no_experiment:
-        try:
-            from shimmy_ros.analysis import pipeline
-        except ImportError as err:  # pragma: no cover - reported, not hidden
-            print(f"experiment pipeline unavailable: {err}", file=sys.stderr)
-            return 1
+        import importlib
+
+        pipeline = importlib.import_module("shimmy_ros.analysis.pipeline")
         rc = int(pipeline.main([]) or 0)
     return rc
 

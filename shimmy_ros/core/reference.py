@@ -66,7 +66,8 @@ def fvm_rhs(cfg: Config, u: float, nes: Sequence[bool] | None = None,
         forces = []
         for i in range(4):
             k = 5 + 5 * i
-            d, fm = _wheel(cfg, u, *x[k:k + 5], u - side[i] * v.d_T * wz, vy + axle_x[i] * wz,
+            th, thd, al, y, yd = x[k:k + 5]
+            d, fm = _wheel(cfg, u, th, thd, al, y, yd, u - side[i] * v.d_T * wz, vy + axle_x[i] * wz,
                            cfg.tyre.mu * loads[i], bool(enabled[i]), float(delta_ref[i]))
             out[k:k + 5] = d
             forces.append(-fm)

@@ -24,8 +24,21 @@ PathLike = str | os.PathLike[str]
 #: Primitive field types of the ``.msg`` format (rosbag2's list plus ``wstring``).
 PRIMITIVE_TYPES = frozenset(
     {
-        "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
-        "int32", "uint32", "int64", "uint64", "string", "wstring",
+        "bool",
+        "byte",
+        "char",
+        "float32",
+        "float64",
+        "int8",
+        "uint8",
+        "int16",
+        "uint16",
+        "int32",
+        "uint32",
+        "int64",
+        "uint64",
+        "string",
+        "wstring",
     }
 )
 
@@ -307,7 +320,9 @@ def split_schema(schema_name: str, schema_text: str) -> dict[str, str]:
 
 def parse_schema(schema_name: str, schema_text: str) -> dict[str, MessageSpec]:
     """Parse a concatenated ``ros2msg`` schema: ``{'pkg/Type': MessageSpec}`` for the root and deps."""
-    return {name: parse_definition(text, name) for name, text in split_schema(schema_name, schema_text).items()}
+    return {
+        name: parse_definition(text, name) for name, text in split_schema(schema_name, schema_text).items()
+    }
 
 
 def type_closure(root: str, specs: dict[str, MessageSpec]) -> Sequence[str]:

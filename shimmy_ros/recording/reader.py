@@ -48,9 +48,19 @@ log = logging.getLogger(__name__)
 PathLike = str | os.PathLike[str]
 
 DTYPES: dict[str, Any] = {
-    "bool": np.bool_, "byte": np.uint8, "char": np.int8, "float32": np.float32, "float64": np.float64,
-    "int8": np.int8, "uint8": np.uint8, "int16": np.int16, "uint16": np.uint16, "int32": np.int32,
-    "uint32": np.uint32, "int64": np.int64, "uint64": np.uint64,
+    "bool": np.bool_,
+    "byte": np.uint8,
+    "char": np.int8,
+    "float32": np.float32,
+    "float64": np.float64,
+    "int8": np.int8,
+    "uint8": np.uint8,
+    "int16": np.int16,
+    "uint16": np.uint16,
+    "int32": np.int32,
+    "uint32": np.uint32,
+    "int64": np.int64,
+    "uint64": np.uint64,
 }
 RESERVED = ("t", "log_time", "publish_time", "log_time_ns", "publish_time_ns")
 
@@ -228,8 +238,12 @@ class Recording:
         if raw.log_ns:
             order = np.argsort(np.asarray(raw.log_ns, dtype=np.uint64), kind="stable")
             if np.any(order[1:] < order[:-1]):
-                raw = _Raw([raw.log_ns[i] for i in order], [raw.pub_ns[i] for i in order],
-                           [raw.data[i] for i in order], [raw.schemas[i] for i in order])
+                raw = _Raw(
+                    [raw.log_ns[i] for i in order],
+                    [raw.pub_ns[i] for i in order],
+                    [raw.data[i] for i in order],
+                    [raw.schemas[i] for i in order],
+                )
         return raw
 
     def raw_messages(self, topic: str) -> Iterator[tuple[int, int, bytes]]:
@@ -263,8 +277,10 @@ class Recording:
         decoded = []
         for data, s in zip(raw.data, raw.schemas, strict=True):
             if s is not None and s is not schema and (s.name, s.data) != (schema.name, schema.data):
-                raise BagReadError(f"{topic}: recorded with different definitions of {schema.name}; "
-                                   f"read the files separately")
+                raise BagReadError(
+                    f"{topic}: recorded with different definitions of {schema.name}; "
+                    f"read the files separately"
+                )
             decoded.append(decoders.decoder(schema)(data))
         out = flattener.columns(decoded)
         log_ns = np.asarray(raw.log_ns, dtype=np.int64)
@@ -289,7 +305,8 @@ class Recording:
 
     def __repr__(self) -> str:
         state = "complete" if self.complete else f"{len(self.incomplete)} incomplete file(s)"
-        return f"Recording({self.path or self.files!s}, {len(self.files)} files, {len(self._topics)} topics, {state})"
+        where = self.path or self.files
+        return f"Recording({where!s}, {len(self.files)} files, {len(self._topics)} topics, {state})"
 
 
 def read_recording(path: PathLike | list[PathLike]) -> Recording:
@@ -314,8 +331,10 @@ class _Decoders:
         dec = self._decoders.get(key)
         if dec is None:
             if schema.encoding != "ros2msg":
-                raise BagReadError(f"{self.topic}: schema encoding {schema.encoding!r} of {schema.name} "
-                                   "is not supported (only ros2msg)")
+                raise BagReadError(
+                    f"{self.topic}: schema encoding {schema.encoding!r} of {schema.name} "
+                    "is not supported (only ros2msg)"
+                )
             try:
                 found = DecoderFactory().decoder_for("cdr", schema)
             except Exception as err:
@@ -367,7 +386,9 @@ class _Flattener:
             if f.is_primitive:
                 string = f.base_type in ("string", "wstring")
                 if f.array is None:
-                    self.cols.append(_Column(name, getter, "string" if string else "scalar", DTYPES.get(f.base_type)))
+                    self.cols.append(
+                        _Column(name, getter, "string" if string else "scalar", DTYPES.get(f.base_type))
+                    )
                 elif string:
                     self.cols.append(_Column(name, getter, "objects"))
                 elif f.array == "fixed":

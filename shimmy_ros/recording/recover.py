@@ -165,7 +165,9 @@ def scan(path: PathLike, on_message: MessageCallback | None = None) -> ScanRepor
             if stream.short:
                 rep.stop_reason = f"torn record at offset {last_end}"
         except (EndOfFile, RecordLengthLimitExceeded, struct.error) as err:
-            rep.stop_reason = f"torn record at offset {last_end}: the file ends inside it ({type(err).__name__})"
+            rep.stop_reason = (
+                f"torn record at offset {last_end}: the file ends inside it ({type(err).__name__})"
+            )
         except (McapError, ValueError, MemoryError) as err:
             rep.stop_reason = f"unreadable record at offset {last_end} ({type(err).__name__}: {err})"
         rep.good_end = last_end
@@ -248,7 +250,11 @@ class RecoveryReport:
 
 
 def default_output(src: Path) -> Path:
-    return src.with_name(src.stem + ".recovered" + src.suffix) if src.suffix else src.with_name(src.name + ".recovered")
+    return (
+        src.with_name(src.stem + ".recovered" + src.suffix)
+        if src.suffix
+        else src.with_name(src.name + ".recovered")
+    )
 
 
 def recover_file(
@@ -277,8 +283,13 @@ def recover_file(
         raise RecoveryError(f"{src} is not an MCAP file (bad magic)")
     header = _read_header(src)
     with open(tmp, "wb") as out:
-        writer = Writer(out, chunk_size=chunk_size, compression=_COMPRESSION[compression],
-                        index_types=IndexType.ALL, enable_crcs=True)
+        writer = Writer(
+            out,
+            chunk_size=chunk_size,
+            compression=_COMPRESSION[compression],
+            index_types=IndexType.ALL,
+            enable_crcs=True,
+        )
         profile = header.profile if header else "ros2"
         library = (header.library if header else "") + " (recovered by shimmy_ros)"
         writer.start(profile=profile, library=library.strip())
@@ -292,12 +303,20 @@ def recover_file(
                 sid = 0
                 if schema is not None:
                     if schema.id not in schema_map:
-                        schema_map[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+                        schema_map[schema.id] = writer.register_schema(
+                            schema.name, schema.encoding, schema.data
+                        )
                     sid = schema_map[schema.id]
                 channel_map[channel.id] = writer.register_channel(
-                    channel.topic, channel.message_encoding, sid, dict(channel.metadata))
-            writer.add_message(channel_map[channel.id], log_time=msg.log_time, data=msg.data,
-                               publish_time=msg.publish_time, sequence=msg.sequence)
+                    channel.topic, channel.message_encoding, sid, dict(channel.metadata)
+                )
+            writer.add_message(
+                channel_map[channel.id],
+                log_time=msg.log_time,
+                data=msg.data,
+                publish_time=msg.publish_time,
+                sequence=msg.sequence,
+            )
             written += 1
 
         rep = scan(src, on_message)
@@ -310,10 +329,13 @@ def recover_file(
                 sid = 0
                 if schema is not None:
                     if schema.id not in schema_map:
-                        schema_map[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+                        schema_map[schema.id] = writer.register_schema(
+                            schema.name, schema.encoding, schema.data
+                        )
                     sid = schema_map[schema.id]
                 channel_map[channel.id] = writer.register_channel(
-                    channel.topic, channel.message_encoding, sid, dict(channel.metadata))
+                    channel.topic, channel.message_encoding, sid, dict(channel.metadata)
+                )
         for m in rep.metadata:
             writer.add_metadata(m.name, dict(m.metadata))
         for a in rep.attachments:
@@ -397,7 +419,7 @@ def rebuild_metadata(bag_dir: PathLike, files: Sequence[Path] | None = None) -> 
     keeping ``ros_distro`` and ``custom_data`` of an existing one."""
     bag_dir = Path(bag_dir)
     files = list(files) if files is not None else bag_files(bag_dir)
-    ros_distro, custom = "kilted", {}
+    ros_distro, custom = "kilted", dict[str, str]()
     meta = bag_dir / METADATA_FILENAME
     if meta.is_file():
         try:
@@ -418,8 +440,12 @@ def rebuild_metadata(bag_dir: PathLike, files: Sequence[Path] | None = None) -> 
                     topics[name].offered_qos = t.offered_qos
             else:
                 topics[name] = t
-    return write_metadata(bag_dir, build_metadata(topics.values(), infos, ros_distro=ros_distro,
-                                                  custom_data=custom, relative_to=bag_dir))
+    return write_metadata(
+        bag_dir,
+        build_metadata(
+            topics.values(), infos, ros_distro=ros_distro, custom_data=custom, relative_to=bag_dir
+        ),
+    )
 
 
 @dataclass
@@ -436,7 +462,9 @@ class BagRecoveryReport:
         return "\n".join(lines)
 
 
-def recover_bag(bag_dir: PathLike, *, keep_original: bool = True, compression: str = "none") -> BagRecoveryReport:
+def recover_bag(
+    bag_dir: PathLike, *, keep_original: bool = True, compression: str = "none"
+) -> BagRecoveryReport:
     """Recover every incomplete file of a bag directory in place (the damaged original is kept as
     ``<name>.incomplete`` unless ``keep_original=False``) and rewrite ``metadata.yaml``."""
     bag_dir = Path(bag_dir)
@@ -482,14 +510,29 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
         ),
     )
     p.add_argument("input", metavar="IN", help="an .mcap file or a bag directory")
-    p.add_argument("-o", "--output", metavar="OUT",
-                   help="output file (file input only; default: <IN stem>.recovered.mcap)")
-    p.add_argument("-f", "--force", action="store_true",
-                   help="overwrite OUT; recover a file even when it is already complete")
-    p.add_argument("--compression", choices=sorted(_COMPRESSION), default="none",
-                   help="chunk compression of the written file (default: none, like rosbag2)")
-    p.add_argument("--no-backup", action="store_true",
-                   help="directory input: delete damaged originals instead of keeping <file>.incomplete")
+    p.add_argument(
+        "-o",
+        "--output",
+        metavar="OUT",
+        help="output file (file input only; default: <IN stem>.recovered.mcap)",
+    )
+    p.add_argument(
+        "-f",
+        "--force",
+        action="store_true",
+        help="overwrite OUT; recover a file even when it is already complete",
+    )
+    p.add_argument(
+        "--compression",
+        choices=sorted(_COMPRESSION),
+        default="none",
+        help="chunk compression of the written file (default: none, like rosbag2)",
+    )
+    p.add_argument(
+        "--no-backup",
+        action="store_true",
+        help="directory input: delete damaged originals instead of keeping <file>.incomplete",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="print only the one-line result")
     return p
 
@@ -500,14 +543,19 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     try:
         if src.is_dir():
             if args.output:
-                print("error: -o/--output is for a file input; a directory is recovered in place", file=sys.stderr)
+                print(
+                    "error: -o/--output is for a file input; a directory is recovered in place",
+                    file=sys.stderr,
+                )
                 return 2
             brep = recover_bag(src, keep_original=not args.no_backup, compression=args.compression)
             kept = sum(r.scan.messages_kept for r in brep.recovered)
             if not args.quiet:
                 print(brep.summary())
-            print(f"recovered {len(brep.recovered)} of {len(brep.files)} files in {src}: kept {kept} messages; "
-                  f"metadata: {brep.metadata}")
+            print(
+                f"recovered {len(brep.recovered)} of {len(brep.files)} files in {src}: kept {kept} messages; "
+                f"metadata: {brep.metadata}"
+            )
             return 0
         if not src.is_file():
             print(f"error: {src}: no such file or directory", file=sys.stderr)
@@ -518,8 +566,10 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         rep = recover_file(src, args.output, compression=args.compression, overwrite=args.force)
         if not args.quiet:
             print(rep.summary())
-        print(f"kept {rep.scan.messages_kept} messages; discarded {rep.scan.records_discarded} records, "
-              f"{rep.scan.bytes_discarded} bytes; wrote {rep.output}")
+        print(
+            f"kept {rep.scan.messages_kept} messages; discarded {rep.scan.records_discarded} records, "
+            f"{rep.scan.bytes_discarded} bytes; wrote {rep.output}"
+        )
         return 0
     except (RecordingError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)

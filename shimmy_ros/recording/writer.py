@@ -51,11 +51,19 @@ HISTORY = {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"}
 RELIABILITY = {0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown", 4: "best_available"}
 DURABILITY = {0: "system_default", 1: "transient_local", 2: "volatile", 3: "unknown", 4: "best_available"}
 LIVELINESS = {
-    0: "system_default", 1: "automatic", 2: "manual_by_node", 3: "manual_by_topic",
-    4: "unknown", 5: "best_available",
+    0: "system_default",
+    1: "automatic",
+    2: "manual_by_node",
+    3: "manual_by_topic",
+    4: "unknown",
+    5: "best_available",
 }
-_COMPRESSION = {"none": CompressionType.NONE, "": CompressionType.NONE, "zstd": CompressionType.ZSTD,
-                "lz4": CompressionType.LZ4}
+_COMPRESSION = {
+    "none": CompressionType.NONE,
+    "": CompressionType.NONE,
+    "zstd": CompressionType.ZSTD,
+    "lz4": CompressionType.LZ4,
+}
 
 
 def _rmw_time(ns: int) -> dict[str, int]:
@@ -130,8 +138,9 @@ def qos_profiles_yaml(profiles: Sequence[QosProfile]) -> str:
     """The ``offered_qos_profiles`` channel metadata string: a YAML list, int form ("" if none)."""
     if not profiles:
         return ""
-    return yaml.safe_dump([p.to_dict(names=False) for p in profiles], sort_keys=False,
-                          default_flow_style=False).strip()
+    return yaml.safe_dump(
+        [p.to_dict(names=False) for p in profiles], sort_keys=False, default_flow_style=False
+    ).strip()
 
 
 def parse_qos_profiles(text: str | list[Any] | None) -> list[QosProfile]:
@@ -155,7 +164,10 @@ class TopicInfo:
     message_count: int = 0
 
     def channel_metadata(self) -> dict[str, str]:
-        return {"offered_qos_profiles": qos_profiles_yaml(self.offered_qos), "topic_type_hash": self.type_hash}
+        return {
+            "offered_qos_profiles": qos_profiles_yaml(self.offered_qos),
+            "topic_type_hash": self.type_hash,
+        }
 
 
 @dataclass
@@ -220,8 +232,12 @@ def bag_dir_name(prefix: str, when: float | None = None) -> str:
 
 
 def build_metadata(
-    topics: Iterable[TopicInfo], files: Sequence[FileInfo], *, ros_distro: str = "kilted",
-    custom_data: Mapping[str, str] | None = None, relative_to: Path | None = None,
+    topics: Iterable[TopicInfo],
+    files: Sequence[FileInfo],
+    *,
+    ros_distro: str = "kilted",
+    custom_data: Mapping[str, str] | None = None,
+    relative_to: Path | None = None,
 ) -> dict[str, Any]:
     """The ``metadata.yaml`` mapping (``rosbag2_bagfile_information``, version 9)."""
     topics = list(topics)
@@ -403,7 +419,9 @@ class BagWriter:
         if name in self._topics:
             topic = self._topics[name]
             if topic.type != full:
-                raise BagWriterError(f"topic {name} already recorded as {topic.type}, cannot add it as {full}")
+                raise BagWriterError(
+                    f"topic {name} already recorded as {topic.type}, cannot add it as {full}"
+                )
             return topic
         text = schema if schema is not None else self.definitions.schema(full)
         topic = TopicInfo(name, full, text, tuple(offered_qos), type_hash or "")
@@ -411,8 +429,9 @@ class BagWriter:
         self._register(topic)
         return topic
 
-    def write(self, topic: str, data: bytes | bytearray | memoryview, log_time: int,
-              publish_time: int | None = None) -> None:
+    def write(
+        self, topic: str, data: bytes | bytearray | memoryview, log_time: int, publish_time: int | None = None
+    ) -> None:
         """Write one serialized message. ``log_time``: receive time [ns]; ``publish_time``: send
         time [ns] if known (else ``log_time``)."""
         if self._closed:
@@ -424,7 +443,8 @@ class BagWriter:
         publish_time = log_time if publish_time is None else int(publish_time)
         if not (0 <= log_time < 2**64 and 0 <= publish_time < 2**64):
             raise BagWriterError(
-                f"{topic}: times must be 0 <= t < 2**64 ns, got log_time={log_time}, publish_time={publish_time}"
+                f"{topic}: times must be 0 <= t < 2**64 ns, "
+                f"got log_time={log_time}, publish_time={publish_time}"
             )
         current = self._files[-1]
         if current.message_count and self._should_split(current, log_time):
@@ -461,8 +481,9 @@ class BagWriter:
 
     def metadata(self) -> dict[str, Any]:
         """The ``metadata.yaml`` mapping for the bag as it is now."""
-        return build_metadata(self._topics.values(), self._files, ros_distro=self.ros_distro,
-                              custom_data=self.custom_data)
+        return build_metadata(
+            self._topics.values(), self._files, ros_distro=self.ros_distro, custom_data=self.custom_data
+        )
 
     def close(self) -> None:
         """Finish the open file (summary, footer) and write ``metadata.yaml``. Idempotent."""
@@ -528,11 +549,14 @@ class BagWriter:
         assert self._writer is not None
         sid = self._schema_ids.get(topic.type)
         if sid is None:
-            sid = self._writer.register_schema(name=topic.type, encoding="ros2msg",
-                                               data=topic.schema.encode("utf-8"))
+            sid = self._writer.register_schema(
+                name=topic.type, encoding="ros2msg", data=topic.schema.encode("utf-8")
+            )
             self._schema_ids[topic.type] = sid
         self._channel_ids[topic.name] = self._writer.register_channel(
-            topic=topic.name, message_encoding=topic.serialization_format, schema_id=sid,
+            topic=topic.name,
+            message_encoding=topic.serialization_format,
+            schema_id=sid,
             metadata=topic.channel_metadata(),
         )
 
@@ -559,7 +583,16 @@ class BagWriter:
 
 
 __all__ = [
-    "BagWriter", "FileInfo", "QosProfile", "TopicInfo", "build_metadata", "bag_dir_name",
-    "parse_qos_profiles", "qos_profiles_yaml", "write_metadata",
-    "DEFAULT_CHUNK_SIZE", "METADATA_VERSION", "INFINITE_NS",
+    "BagWriter",
+    "FileInfo",
+    "QosProfile",
+    "TopicInfo",
+    "build_metadata",
+    "bag_dir_name",
+    "parse_qos_profiles",
+    "qos_profiles_yaml",
+    "write_metadata",
+    "DEFAULT_CHUNK_SIZE",
+    "METADATA_VERSION",
+    "INFINITE_NS",
 ]

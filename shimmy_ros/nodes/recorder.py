@@ -1,0 +1,609 @@
+"""Recorder node: records ROS 2 topics into a rosbag2-compatible MCAP bag (thin rclpy layer).
+
+The work is done by :class:`shimmy_ros.recording.writer.BagWriter` (ROS-free). This node:
+
+- polls the graph (``poll_period``, steady clock) and subscribes to every topic that matches
+  ``topics`` (empty: all) and no ``exclude`` regex, including topics that appear after start;
+- subscribes with ``raw=True`` (messages stay serialized) and with the QoS the publishers offer:
+  reliable only if every publisher is reliable, transient-local only if every publisher is,
+  keep-last ``qos_depth``; mixed offers, publishers that appear later with an offer the
+  subscription cannot match, unknown or ambiguous types and missing ``.msg`` definitions are
+  logged and reported on ``/diagnostics`` instead of being ignored;
+- stamps ``log_time`` with the node clock (sim time with ``use_sim_time``), ``publish_time`` with
+  the sender's source timestamp;
+- publishes a ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` every ``diagnostics_period``
+  (status ``recorder``, received/written counts per topic). If ``/diagnostics`` itself is recorded,
+  the recorder's own status messages are recorded too, like any other publisher's; the counts in a
+  status message are those at the moment it is built.
+
+SIGINT and SIGTERM set a flag (rclpy's own signal handlers are not installed, so no exception can
+interrupt a write half-way); the spin loop then ends, the bag is finished with plain file I/O,
+the counts are logged and a final summary line is printed. Single-threaded executor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import importlib
+import re
+import signal
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from types import FrameType
+from typing import Any
+
+import rclpy
+import rclpy.utilities
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.expand_topic_name import expand_topic_name
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_policy_name_from_kind,
+)
+from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import MessageInfo
+from rclpy.topic_endpoint_info import TopicEndpointInfo
+from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
+
+from shimmy_ros.recording.errors import RecordingError
+from shimmy_ros.recording.msgdefs import MessageDefinitions, split_type_name
+from shimmy_ros.recording.writer import DEFAULT_CHUNK_SIZE, BagWriter, QosProfile
+
+NODE_NAME = "recorder"
+_STEADY = ClockType.STEADY_TIME
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    """The recorder's parameters (all read-only: they shape the bag)."""
+
+    topics: tuple[str, ...] = ()
+    exclude: tuple[str, ...] = ()
+    include_hidden: bool = False
+    output_dir: str = "bags"
+    prefix: str = "shimmy"
+    max_bag_size: int = 0
+    max_bag_duration: float = 0.0
+    chunk_size: int = DEFAULT_CHUNK_SIZE
+    compression: str = "none"
+    qos_depth: int = 1000
+    poll_period: float = 0.5
+    diagnostics_period: float = 1.0
+    msgdef_paths: tuple[str, ...] = ()
+
+
+_DESCRIPTIONS: dict[str, tuple[str, Any]] = {
+    # name: (description, constraint)
+    "topics": (
+        "Topics to record (names are expanded in the node namespace); empty: every topic that appears on the graph",
+        None,
+    ),
+    "exclude": (
+        "Regular expressions (re.search); a topic matching any of them is not recorded, "
+        "e.g. ['^/rosout$', '^/parameter_events$']",
+        None,
+    ),
+    "include_hidden": ("Also record hidden topics (a name token starting with '_')", None),
+    "output_dir": ("Folder in which the bag directory <prefix>_YYYY_MM_DD-HH_MM_SS is created", None),
+    "prefix": ("Bag directory name prefix", None),
+    "max_bag_size": (
+        "Start a new .mcap file when the current one reaches this size [bytes]; 0: never",
+        IntegerRange(from_value=0, to_value=2**62, step=0),
+    ),
+    "max_bag_duration": (
+        "Start a new .mcap file when the current one spans this much log time [s]; 0: never",
+        FloatingPointRange(from_value=0.0, to_value=1e9, step=0.0),
+    ),
+    "chunk_size": (
+        "Uncompressed MCAP chunk size [bytes]; a SIGKILL loses at most the chunk in memory",
+        IntegerRange(from_value=1024, to_value=2**30, step=0),
+    ),
+    "compression": ("MCAP chunk compression: none (rosbag2's default), zstd or lz4", None),
+    "qos_depth": (
+        "History depth (keep-last) of the recording subscriptions [messages]",
+        IntegerRange(from_value=1, to_value=1_000_000, step=0),
+    ),
+    "poll_period": (
+        "Period of the graph poll that finds new topics and publishers [s] (steady clock)",
+        FloatingPointRange(from_value=0.05, to_value=60.0, step=0.0),
+    ),
+    "diagnostics_period": (
+        "Period of the status on /diagnostics [s] (steady clock); 0: off",
+        FloatingPointRange(from_value=0.0, to_value=3600.0, step=0.0),
+    ),
+    "msgdef_paths": (
+        "Extra install prefixes searched for share/<pkg>/msg/<Type>.msg before AMENT_PREFIX_PATH",
+        None,
+    ),
+}
+_COMPRESSIONS = ("none", "zstd", "lz4")
+
+
+def _validate(name: str, value: Any) -> str | None:
+    """Reason why ``value`` is not acceptable for parameter ``name`` (None if it is)."""
+    desc = _DESCRIPTIONS.get(name)
+    if desc is None:
+        return None
+    rng = desc[1]
+    if isinstance(rng, IntegerRange | FloatingPointRange):
+        if not isinstance(value, int | float) or isinstance(value, bool):
+            return f"parameter {name} = {value!r}: expected a number"
+        if value < rng.from_value:
+            return f"parameter {name} = {value!r} is below the minimum {rng.from_value}"
+        if value > rng.to_value:
+            return f"parameter {name} = {value!r} is above the maximum {rng.to_value}"
+    if name == "compression" and value not in _COMPRESSIONS:
+        return f"parameter compression = {value!r}: expected one of {', '.join(_COMPRESSIONS)}"
+    if name == "exclude":
+        for pattern in value or []:
+            try:
+                re.compile(pattern)
+            except re.error as err:
+                return f"parameter exclude: {pattern!r} is not a valid regular expression ({err})"
+    if name in ("output_dir",) and not value:
+        return f"parameter {name} must not be empty"
+    return None
+
+
+def qos_from_rclpy(q: QoSProfile) -> QosProfile:
+    """rclpy QoSProfile -> the ROS-free profile stored in the bag."""
+    return QosProfile(
+        history=int(q.history),
+        depth=int(q.depth),
+        reliability=int(q.reliability),
+        durability=int(q.durability),
+        deadline_ns=int(q.deadline.nanoseconds),
+        lifespan_ns=int(q.lifespan.nanoseconds),
+        liveliness=int(q.liveliness),
+        liveliness_lease_duration_ns=int(q.liveliness_lease_duration.nanoseconds),
+        avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions),
+    )
+
+
+def subscription_qos(infos: Sequence[TopicEndpointInfo], depth: int) -> tuple[QoSProfile, list[str]]:
+    """The QoS to request from the publishers ``infos`` offer, and warnings about mixed offers."""
+    notes: list[str] = []
+    rel = [i.qos_profile.reliability for i in infos]
+    dur = [i.qos_profile.durability for i in infos]
+    n_rel = sum(r == ReliabilityPolicy.RELIABLE for r in rel)
+    n_tl = sum(d == DurabilityPolicy.TRANSIENT_LOCAL for d in dur)
+    reliability = ReliabilityPolicy.RELIABLE if infos and n_rel == len(infos) else ReliabilityPolicy.BEST_EFFORT
+    durability = DurabilityPolicy.TRANSIENT_LOCAL if infos and n_tl == len(infos) else DurabilityPolicy.VOLATILE
+    if 0 < n_rel < len(infos):
+        notes.append(
+            f"mixed reliability: {n_rel} reliable and {len(infos) - n_rel} other publishers; "
+            "subscribed best-effort, so messages of reliable publishers may be dropped"
+        )
+    if 0 < n_tl < len(infos):
+        notes.append(
+            f"mixed durability: {n_tl} transient-local and {len(infos) - n_tl} other publishers; "
+            "subscribed volatile, so messages published before the recorder started are not recorded"
+        )
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability, durability=durability)
+    return qos, notes
+
+
+def incompatible(sub: QoSProfile, pub: QoSProfile) -> str | None:
+    """Why a publisher offering ``pub`` cannot deliver to a subscription requesting ``sub``."""
+    if sub.reliability == ReliabilityPolicy.RELIABLE and pub.reliability == ReliabilityPolicy.BEST_EFFORT:
+        return "publisher offers best-effort, subscription requests reliable"
+    if sub.durability == DurabilityPolicy.TRANSIENT_LOCAL and pub.durability == DurabilityPolicy.VOLATILE:
+        return "publisher offers volatile, subscription requests transient-local"
+    return None
+
+
+def import_message_type(type_name: str) -> Any:
+    """``pkg/msg/Type`` -> the Python message class (raises ImportError/AttributeError)."""
+    pkg, ns, name = split_type_name(type_name)
+    module = importlib.import_module(f"{pkg}.{ns}")
+    return getattr(module, name)
+
+
+@dataclass
+class TopicState:
+    name: str
+    type: str = ""
+    subscribed: bool = False
+    qos: QoSProfile | None = None
+    received: int = 0
+    written: int = 0
+    lost: int = 0
+    incompatible_events: int = 0
+    problems: dict[str, str] = field(default_factory=dict)  # kind -> text
+    level: int = 0  # 0 OK, 1 WARN, 2 ERROR
+    gids: set[bytes] = field(default_factory=set)
+
+
+class _TopicCallback:
+    """Subscription callback of one topic: stamp, write, count. Takes ``(data, info)`` so rclpy
+    passes the MessageInfo (source timestamp = publish time)."""
+
+    __slots__ = ("node", "st", "write", "now")
+
+    def __init__(self, node: Recorder, st: TopicState):
+        self.node, self.st = node, st
+        self.write = node.writer.write
+        self.now = node.get_clock().now
+
+    def __call__(self, data: bytes, info: MessageInfo) -> None:
+        st = self.st
+        st.received += 1
+        if self.node.write_error is not None:
+            return
+        try:
+            self.write(st.name, data, self.now().nanoseconds, info.get("source_timestamp") or None)
+        except RecordingError as err:
+            self.node.write_error = str(err)
+            self.node.report(st, "write", f"write failed, recording stopped: {err}", 2)
+            return
+        st.written += 1
+
+
+class Recorder(Node):
+    """The recorder node (see the module docstring)."""
+
+    def __init__(self, **kwargs: Any):
+        super().__init__(NODE_NAME, **kwargs)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.config = self._declare_parameters()
+        self._steady = Clock(clock_type=_STEADY)
+        self._clock: Clock = self.get_clock()
+        self._defs = MessageDefinitions(self.config.msgdef_paths)
+        self._exclude = [re.compile(p) for p in self.config.exclude]
+        self._wanted = {expand_topic_name(t, self.get_name(), self.get_namespace()) for t in self.config.topics}
+        self._states: dict[str, TopicState] = {}
+        self._subs: dict[str, Any] = {}
+        self.write_error: str | None = None
+        self.stop_requested = False
+        self._closed = False
+        self.writer = BagWriter(
+            self.config.output_dir,
+            self.config.prefix,
+            max_bag_size=self.config.max_bag_size,
+            max_bag_duration=self.config.max_bag_duration,
+            chunk_size=self.config.chunk_size,
+            compression=self.config.compression,
+            definitions=self._defs,
+        )
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._poll_timer = self.create_timer(self.config.poll_period, self._poll, clock=self._steady)
+        self._diag_timer = None
+        if self.config.diagnostics_period > 0:
+            self._diag_timer = self.create_timer(
+                self.config.diagnostics_period, self._publish_diagnostics, clock=self._steady
+            )
+        what = ", ".join(sorted(self._wanted)) if self._wanted else "all topics"
+        self.get_logger().info(f"recording {what} to {self.writer.path}")
+        self._poll()
+
+    # -- parameters ---------------------------------------------------------------------------
+
+    def _declare_parameters(self) -> RecorderConfig:
+        defaults = RecorderConfig()
+        values: dict[str, Any] = {}
+        for name, (description, rng) in _DESCRIPTIONS.items():
+            default = getattr(defaults, name)
+            desc = ParameterDescriptor(description=description, read_only=True)
+            if isinstance(rng, IntegerRange):
+                desc.integer_range = [rng]
+            elif isinstance(rng, FloatingPointRange):
+                desc.floating_point_range = [rng]
+            if isinstance(default, tuple):
+                desc.type = ParameterType.PARAMETER_STRING_ARRAY
+                default = list(default)
+            value = self.declare_parameter(name, default, desc).value
+            values[name] = tuple(value) if isinstance(default, list) else value
+        return RecorderConfig(**values)
+
+    def _on_set_parameters(self, params: list[Parameter[Any]]) -> SetParametersResult:
+        for p in params:
+            reason = _validate(p.name, p.value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    # -- graph --------------------------------------------------------------------------------
+
+    def _selected(self, name: str) -> bool:
+        if self._wanted and name not in self._wanted:
+            return False
+        if not self.config.include_hidden and topic_or_service_is_hidden(name):
+            return False
+        return not any(p.search(name) for p in self._exclude)
+
+    def _state(self, name: str) -> TopicState:
+        st = self._states.get(name)
+        if st is None:
+            st = self._states[name] = TopicState(name)
+        return st
+
+    def report(self, st: TopicState, kind: str, text: str | None, level: int = 1) -> None:
+        """Set or clear (text None) one problem of a topic; log when it appears or changes."""
+        old = st.problems.get(kind)
+        if text is None:
+            if old is not None:
+                del st.problems[kind]
+                self.get_logger().info(f"{st.name}: resolved: {old}")
+        elif old != text:
+            st.problems[kind] = text
+            log = self.get_logger().error if level >= 2 else self.get_logger().warning
+            log(f"{st.name}: {text}")
+        st.level = max([0] + [2 if k in ("type", "definition", "import", "write") else 1 for k in st.problems])
+
+    def _poll(self) -> None:
+        try:
+            names_types = self.get_topic_names_and_types()
+        except Exception as err:  # the context may be shutting down
+            self.get_logger().debug(f"graph query failed: {err}")
+            return
+        for name, _types in names_types:
+            if not self._selected(name):
+                continue
+            try:
+                infos = self.get_publishers_info_by_topic(name)
+            except Exception:
+                continue
+            if name in self._subs:
+                self._check_publishers(self._states[name], infos)
+                continue
+            if not infos:
+                continue  # only subscribers so far: nothing to record, no offer to match
+            st = self._state(name)
+            pub_types = sorted({i.topic_type for i in infos})
+            if len(pub_types) > 1:
+                self.report(st, "type", f"publishers use several types ({', '.join(pub_types)}); not recorded", 2)
+                continue
+            self.report(st, "type", None)
+            self._subscribe(st, pub_types[0], infos)
+
+    def _subscribe(self, st: TopicState, type_name: str, infos: list[TopicEndpointInfo]) -> None:
+        st.type = type_name
+        try:
+            msg_type = import_message_type(type_name)
+        except (ImportError, AttributeError, RecordingError) as err:
+            self.report(st, "import", f"cannot import the Python type {type_name} ({err}); not recorded", 2)
+            return
+        self.report(st, "import", None)
+        qos, notes = subscription_qos(infos, self.config.qos_depth)
+        type_hash = str(infos[0].topic_type_hash) if getattr(infos[0], "topic_type_hash", None) else ""
+        try:
+            self.writer.add_topic(
+                st.name,
+                type_name,
+                offered_qos=[qos_from_rclpy(i.qos_profile) for i in infos],
+                type_hash=type_hash,
+            )
+        except RecordingError as err:
+            self.report(st, "definition", f"{err}; not recorded", 2)
+            return
+        self.report(st, "definition", None)
+        self.report(st, "mixed", "; ".join(notes) if notes else None)
+        events = SubscriptionEventCallbacks(
+            incompatible_qos=functools.partial(self._on_incompatible, st),
+            message_lost=functools.partial(self._on_lost, st),
+        )
+        self._subs[st.name] = self.create_subscription(
+            msg_type, st.name, _TopicCallback(self, st), qos, raw=True, event_callbacks=events
+        )
+        st.subscribed, st.qos = True, qos
+        st.gids = {bytes(i.endpoint_gid) for i in infos}
+        self.get_logger().info(
+            f"recording {st.name} [{type_name}] ({qos.reliability.name.lower()}, "
+            f"{qos.durability.name.lower()}, "
+            f"depth {qos.depth}; {len(infos)} publisher{'s' if len(infos) != 1 else ''})"
+        )
+
+    def _check_publishers(self, st: TopicState, infos: list[TopicEndpointInfo]) -> None:
+        assert st.qos is not None
+        reasons = []
+        for i in infos:
+            why = incompatible(st.qos, i.qos_profile)
+            if why:
+                reasons.append(f"{i.node_namespace.rstrip('/')}/{i.node_name}: {why}")
+            if i.topic_type != st.type:
+                reasons.append(
+                    f"{i.node_namespace.rstrip('/')}/{i.node_name} publishes {i.topic_type}, recording {st.type}"
+                )
+        text = ("publishers whose messages are NOT recorded: " + "; ".join(reasons)) if reasons else None
+        self.report(st, "incompatible", text)
+
+    def _on_incompatible(self, st: TopicState, ev: QoSRequestedIncompatibleQoSInfo) -> None:
+        st.incompatible_events = int(ev.total_count)
+        policy = qos_policy_name_from_kind(ev.last_policy_kind)
+        self.report(
+            st,
+            "incompatible_event",
+            f"{ev.total_count} publisher(s) with incompatible QoS (last policy: {policy}); "
+            "their messages are NOT recorded",
+        )
+
+    def _on_lost(self, st: TopicState, ev: Any) -> None:
+        st.lost = int(ev.total_count)
+        self.report(st, "lost", f"middleware reports {st.lost} lost messages")
+
+    # -- diagnostics --------------------------------------------------------------------------
+
+    def status(self) -> DiagnosticStatus:
+        level = max([0] + [s.level for s in self._states.values()])
+        if self.write_error:
+            level = 2
+        n_rec = sum(1 for s in self._states.values() if s.subscribed)
+        total = sum(s.written for s in self._states.values())
+        msg = self.write_error or f"recording {n_rec} topics, {total} messages written"
+        problems = [f"{s.name}: {t}" for s in self._states.values() for t in s.problems.values()]
+        if problems and not self.write_error:
+            msg += f"; {len(problems)} problem(s)"
+        values = [
+            KeyValue(key="bag", value=str(self.writer.path)),
+            KeyValue(key="file", value=str(self.writer.current_file or "")),
+            KeyValue(key="messages written", value=str(total)),
+        ]
+        for s in sorted(self._states.values(), key=lambda s: s.name):
+            if s.subscribed:
+                values.append(KeyValue(key=f"{s.name} received", value=str(s.received)))
+                values.append(KeyValue(key=f"{s.name} written", value=str(s.written)))
+                if s.lost:
+                    values.append(KeyValue(key=f"{s.name} lost", value=str(s.lost)))
+            for kind, text in s.problems.items():
+                values.append(KeyValue(key=f"{s.name} {kind}", value=text))
+        levels = [DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR]
+        return DiagnosticStatus(
+            level=levels[level],
+            name="recorder",
+            message=msg,
+            hardware_id=self.get_fully_qualified_name(),
+            values=values,
+        )
+
+    def _publish_diagnostics(self) -> None:
+        arr = DiagnosticArray()
+        arr.header.stamp = self._clock.now().to_msg()
+        arr.status = [self.status()]
+        try:
+            self._diag_pub.publish(arr)
+        except Exception as err:  # context shutting down
+            self.get_logger().debug(f"diagnostics not published: {err}")
+
+    # -- shutdown -----------------------------------------------------------------------------
+
+    def counts(self) -> dict[str, tuple[int, int]]:
+        """``{topic: (received, written)}`` of every subscribed topic."""
+        return {
+            s.name: (s.received, s.written) for s in sorted(self._states.values(), key=lambda s: s.name) if s.subscribed
+        }
+
+    def close(self) -> str:
+        """Finish the bag (idempotent); returns the one-line summary."""
+        if not self._closed:
+            self._closed = True
+            self.writer.close()
+        counts = self.counts()
+        received = sum(r for r, _ in counts.values())
+        written = sum(w for _, w in counts.values())
+        files = self.writer.files
+        return (
+            f"recorder: received {received}, wrote {written} messages on {len(counts)} topics to "
+            f"{self.writer.path} ({len(files)} file{'s' if len(files) != 1 else ''})"
+        )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="recorder",
+        description=(
+            "Record ROS 2 topics into a rosbag2-compatible MCAP bag directory "
+            "(<output_dir>/<prefix>_YYYY_MM_DD-HH_MM_SS/ with <name>_N.mcap files and metadata.yaml). "
+            "Stop with Ctrl-C (SIGINT) or SIGTERM: every received message is written and the file "
+            "finished. A file left by SIGKILL can be repaired with "
+            "'python -m shimmy_ros.recording.recover'."
+        ),
+        epilog=(
+            "ROS arguments pass through after --ros-args, e.g.\n"
+            "  recorder --ros-args -p output_dir:=/tmp/bags -p topics:=\"['/wheel_states']\" "
+            "-p exclude:=\"['^/rosout$']\" -p max_bag_size:=100000000 -p use_sim_time:=true\n"
+            "Parameters: topics, exclude, include_hidden, output_dir, prefix, max_bag_size [bytes], "
+            "max_bag_duration [s], chunk_size [bytes], compression, qos_depth, poll_period [s], "
+            "diagnostics_period [s], msgdef_paths, use_sim_time.\n"
+            "The options above are shortcuts for some of them and win over --ros-args -p."
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("-o", "--output-dir", metavar="DIR", help="parameter output_dir (default: bags)")
+    p.add_argument("--prefix", help="parameter prefix (default: shimmy)")
+    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="parameter topics (default: all)")
+    p.add_argument("--exclude", nargs="+", metavar="REGEX", help="parameter exclude")
+    p.add_argument("--max-bag-size", type=int, metavar="BYTES", help="parameter max_bag_size")
+    p.add_argument("--max-bag-duration", type=float, metavar="S", help="parameter max_bag_duration")
+    p.add_argument("--compression", choices=_COMPRESSIONS, help="parameter compression")
+    return p
+
+
+def _overrides(args: argparse.Namespace) -> list[Parameter[Any]]:
+    out: list[Parameter[Any]] = []
+    pairs = [
+        ("output_dir", args.output_dir),
+        ("prefix", args.prefix),
+        ("topics", args.topics),
+        ("exclude", args.exclude),
+        ("max_bag_size", args.max_bag_size),
+        ("max_bag_duration", args.max_bag_duration),
+        ("compression", args.compression),
+    ]
+    for name, value in pairs:
+        if value is not None:
+            out.append(Parameter(name, value=list(value) if isinstance(value, list) else value))
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    user_args = rclpy.utilities.remove_ros_args(args=argv)
+    args = build_parser().parse_args([a for a in user_args if a != "--"])
+    stop = {"signal": 0}
+    node: Recorder | None = None
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        stop["signal"] = signum
+        if node is not None:
+            node.stop_requested = True
+
+    rclpy.init(args=["recorder", *argv], signal_handler_options=SignalHandlerOptions.NO)
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    rc = 0
+    summary = ""
+    executor = SingleThreadedExecutor()
+    try:
+        node = Recorder(parameter_overrides=_overrides(args))
+        executor.add_node(node)
+        while rclpy.ok() and not node.stop_requested and not stop["signal"]:
+            executor.spin_once(timeout_sec=0.2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (RecordingError, ParameterException, OSError) as err:
+        print(f"recorder: error: {err}", file=sys.stderr, flush=True)
+        rc = 1
+    finally:
+        # A second signal during the finish must not interrupt it.
+        for s in old:
+            signal.signal(s, signal.SIG_IGN)
+        if node is not None:
+            try:
+                summary = node.close()
+            except RecordingError as err:
+                print(f"recorder: error finishing the bag: {err}", file=sys.stderr, flush=True)
+                rc = 1
+            for name, (received, written) in node.counts().items():
+                print(f"recorder: {name}: received {received}, written {written}", flush=True)
+            if node.write_error:
+                rc = 1
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown()
+        for s, h in old.items():
+            signal.signal(s, h)
+    if summary:
+        print(summary, flush=True)
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
