@@ -18,7 +18,7 @@ from setuptools import find_packages, setup
 try:
     import tomllib
 except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
+    import tomli as tomllib  # type: ignore[no-redef]
 
 HERE = Path(__file__).resolve().parent  # the source tree, also when run through a symlink
 PACKAGE = "shimmy_ros"

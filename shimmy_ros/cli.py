@@ -60,6 +60,9 @@ def cmd_config(args: argparse.Namespace) -> int:
     if args.dump:
         sys.stdout.write(config_to_yaml(cfg))
         return 0
+    if args.markdown:
+        sys.stdout.write(parameter_table_markdown())
+        return 0
     flat = cfg.flat()
     rows = [{"key": s.key, "value": flat[s.key], "default": s.default, "unit": s.unit,
              "range": s.range_text(), "runtime": s.runtime, "description": s.description} for s in SCHEMA]
@@ -72,6 +75,18 @@ def cmd_config(args: argparse.Namespace) -> int:
                      + (" [runtime]" if r["runtime"] else ""))
     _emit(args, {"source": cfg.source, "parameters": rows}, "\n".join(lines))
     return 0
+
+
+def parameter_table_markdown() -> str:
+    """The README's parameter table, generated from the schema (a test keeps the README in sync)."""
+    out = ["| key | default | unit | allowed | runtime | meaning |", "|---|---|---|---|---|---|"]
+    for s in SCHEMA:
+        v = s.default
+        vs = ("[" + ", ".join(str(x).lower() for x in v) + "]" if isinstance(v, tuple)
+              else f"{v:.6g}" if isinstance(v, float) else str(v))
+        out.append(f"| `{s.key}` | {vs} | {s.unit} | {s.range_text().replace('|', '/')} | "
+                   f"{'yes' if s.runtime else ''} | {s.description} |")
+    return "\n".join(out) + "\n"
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
@@ -273,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("config", help="list every configuration key with value, unit and range")
     _common(c)
     c.add_argument("--dump", action="store_true", help="print the effective configuration as plain YAML")
+    c.add_argument("--markdown", action="store_true", help="print the parameter table of the README")
     c.set_defaults(func=cmd_config)
 
     c = sub.add_parser("calibrate", help="calibrate mu*F_z against the paper's Hopf speeds (14, 33 m/s)")

@@ -69,9 +69,7 @@ def reserve_domain_id(lock_dir: Path | None = None) -> DomainIdLease:
     raise RuntimeError(f"all ROS domain ids {DOMAIN_MIN}..{DOMAIN_MAX} are in use by other tests")
 
 
-def ros_subprocess_env(
-    domain_id: int, log_dir: Path, base: Mapping[str, str] | None = None
-) -> dict[str, str]:
+def ros_subprocess_env(domain_id: int, log_dir: Path, base: Mapping[str, str] | None = None) -> dict[str, str]:
     """Environment for a ROS process of one test: its own domain, discovery on this host only."""
     env = dict(os.environ if base is None else base)
     env["ROS_DOMAIN_ID"] = str(domain_id)

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import tomllib
+import tomllib  # Python >= 3.11 (the project venv)
 from rosproc import ROOT
 
 EXECUTABLES = {
@@ -200,7 +200,7 @@ class _Recorded:
         return f"{type(self).__name__}({self.args}, {self.kwargs})"
 
 
-def _stub_classes() -> dict[str, type]:
+def _stub_classes() -> dict[str, Any]:
     names = [
         "LaunchDescription",
         "DeclareLaunchArgument",
@@ -237,7 +237,7 @@ def test_launch_description_structure(monkeypatch: pytest.MonkeyPatch) -> None:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
 
-    ld = module.generate_launch_description()
+    ld: Any = module.generate_launch_description()
     assert isinstance(ld, c["LaunchDescription"])
     (entities,) = ld.args
     arguments = {e.args[0]: e.kwargs for e in entities if isinstance(e, c["DeclareLaunchArgument"])}

@@ -64,8 +64,8 @@ def interface_sections(path: Path) -> list[tuple[list[str], dict[str, str]]]:
     return [parse_section(text.splitlines())]
 
 
-def message_classes() -> list[tuple[str, type]]:
-    classes = [(name, getattr(shimmy_msgs.msg, name)) for name in MSG_NAMES]
+def message_classes() -> list[tuple[str, Any]]:
+    classes: list[tuple[str, Any]] = [(name, getattr(shimmy_msgs.msg, name)) for name in MSG_NAMES]
     for name in SRV_NAMES:
         srv = getattr(shimmy_msgs.srv, name)
         classes += [(f"{name}.Request", srv.Request), (f"{name}.Response", srv.Response)]
@@ -98,7 +98,7 @@ def sample_value(field_type: str, k: int) -> Any:
     raise AssertionError(f"test_msgs has no sample value for field type {field_type!r}: add one")
 
 
-def filled(cls: type) -> Any:
+def filled(cls: Any) -> Any:
     msg = cls()
     for k, (name, field_type) in enumerate(cls.get_fields_and_field_types().items()):
         setattr(msg, name, sample_value(field_type, k))
@@ -174,12 +174,12 @@ def test_wheel_arrays_have_exactly_four_entries() -> None:
 
 @pytest.mark.parametrize("name", [name for name, _ in message_classes()])
 def test_serialization_round_trip(name: str) -> None:
-    cls = dict(message_classes())[name]
+    cls: Any = dict(message_classes())[name]
     msg = filled(cls)
     default = cls()
     data = rclpy.serialization.serialize_message(msg)
     assert isinstance(data, bytes) and data
-    back = rclpy.serialization.deserialize_message(data, cls)
+    back: Any = rclpy.serialization.deserialize_message(data, cls)
     assert isinstance(back, cls)
     for field in cls.get_fields_and_field_types():
         want = getattr(msg, field)
@@ -194,10 +194,7 @@ def test_serialization_round_trip(name: str) -> None:
 def test_fresh_process_imports_shimmy_msgs_through_ros_python(tmp_path: Path) -> None:
     """scripts/ros-python alone (no env.sh in the caller) gives a working shimmy_msgs + rclpy."""
     env = {"HOME": os.environ.get("HOME", str(tmp_path)), "PATH": "/usr/bin:/bin"}
-    code = (
-        "import rclpy.serialization as s, shimmy_msgs.msg as m;"
-        "print(len(s.serialize_message(m.WheelStates())))"
-    )
+    code = "import rclpy.serialization as s, shimmy_msgs.msg as m;print(len(s.serialize_message(m.WheelStates())))"
     out = subprocess.run(
         [str(ROS_PYTHON), "-c", code], env=env, capture_output=True, text=True, timeout=60, check=False
     )
@@ -255,9 +252,7 @@ finally:
 """
 
 
-def test_wheel_states_between_two_processes(
-    start_ros_python: Callable[..., RosProcess], ros_domain_id: int
-) -> None:
+def test_wheel_states_between_two_processes(start_ros_python: Callable[..., RosProcess], ros_domain_id: int) -> None:
     count, rate = 300, 100.0
     received: list[shimmy_msgs.msg.WheelStates] = []
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE)

@@ -22,10 +22,14 @@ from numba import njit, prange
 from shimmy_ros.core.model import (
     N_FVM,
     N_SWS,
+    P_DREF,
     P_L,
+    P_MUFZ,
+    P_NESON,
+    P_U,
     WHEEL_OFFSET,
     fvm_rhs,
-    sws_rhs,
+    wheel_deriv,
 )
 
 OK, NONFINITE, DIVERGED = 0, 1, 2
@@ -81,55 +85,52 @@ def rk4_fvm_steps(x: np.ndarray, p: np.ndarray, dt: float, n: int, limit: float)
     return OK, n
 
 
-@njit(cache=True)
-def _rk4_sws_step(x: np.ndarray, p: np.ndarray, dt: float, k1: np.ndarray, k2: np.ndarray,
-                  k3: np.ndarray, k4: np.ndarray, tmp: np.ndarray) -> None:
-    h2 = 0.5 * dt
-    sws_rhs(x, p, k1)
-    for j in range(N_SWS):
-        tmp[j] = x[j] + h2 * k1[j]
-    sws_rhs(tmp, p, k2)
-    for j in range(N_SWS):
-        tmp[j] = x[j] + h2 * k2[j]
-    sws_rhs(tmp, p, k3)
-    for j in range(N_SWS):
-        tmp[j] = x[j] + dt * k3[j]
-    sws_rhs(tmp, p, k4)
-    for j in range(N_SWS):
-        x[j] = x[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+@njit(cache=True, inline="always")
+def _sws_f(th: float, thd: float, al: float, y: float, yd: float, p: np.ndarray):  # type: ignore[no-untyped-def]
+    u = p[P_U]
+    d0, d1, d2, d3, d4, _ = wheel_deriv(th, thd, al, y, yd, u, 0.0, p[P_MUFZ], p[P_NESON], p[P_DREF], p)
+    return d0, d1, d2, d3, d4
 
 
 @njit(cache=True)
 def _sws_run(x: np.ndarray, p: np.ndarray, dt: float, n: int, stride: int, hist: np.ndarray,
              n_window: int, stats: np.ndarray, limit: float) -> int:
-    """One SWS run in place. Statistics over the last ``n_window`` steps (Eq. 24 peaks of θ):
-    stats = [sum|peak|, n_peaks, max|θ|, max|e_y|, status, first-crossing count]."""
-    k1 = np.empty(N_SWS)
-    k2 = np.empty(N_SWS)
-    k3 = np.empty(N_SWS)
-    k4 = np.empty(N_SWS)
-    tmp = np.empty(N_SWS)
+    """One SWS run in place (RK4 on scalar locals, the same arithmetic as ``sws_rhs``).
+
+    Statistics over the last ``n_window`` steps (Eq. 24 peaks of θ):
+    stats = [sum|peak|, n_peaks, max|θ|, max|e_y|, status, zero-crossing count]."""
     l = p[P_L]
-    prev2 = abs(x[0])
-    prev1 = abs(x[0])
+    x0, x1, x2, x3, x4 = x[0], x[1], x[2], x[3], x[4]
+    prev2 = abs(x0)
+    prev1 = abs(x0)
     sum_pk = 0.0
     n_pk = 0
     max_th = 0.0
     max_ey = 0.0
     n_zero = 0
-    prev_th = x[0]
+    prev_th = x0
     status = OK
     n_rec = hist.shape[0]
     if n_rec > 0:
         for j in range(N_SWS):
             hist[0, j] = x[j]
     start = n - n_window
+    h2 = 0.5 * dt
+    h6 = dt / 6.0
     for s in range(n):
-        _rk4_sws_step(x, p, dt, k1, k2, k3, k4, tmp)
-        th = x[0]
+        a0, a1, a2, a3, a4 = _sws_f(x0, x1, x2, x3, x4, p)
+        b0, b1, b2, b3, b4 = _sws_f(x0 + h2 * a0, x1 + h2 * a1, x2 + h2 * a2, x3 + h2 * a3, x4 + h2 * a4, p)
+        c0, c1, c2, c3, c4 = _sws_f(x0 + h2 * b0, x1 + h2 * b1, x2 + h2 * b2, x3 + h2 * b3, x4 + h2 * b4, p)
+        d0, d1, d2, d3, d4 = _sws_f(x0 + dt * c0, x1 + dt * c1, x2 + dt * c2, x3 + dt * c3, x4 + dt * c4, p)
+        th = x0 + h6 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
         if not np.isfinite(th) or abs(th) > limit:
             status = NONFINITE if not np.isfinite(th) else DIVERGED
             break
+        x0 = th
+        x1 = x1 + h6 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        x2 = x2 + h6 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        x3 = x3 + h6 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+        x4 = x4 + h6 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
         a = abs(th)
         if s >= start:
             # |θ_m| > max(|θ_{m-1}|, |θ_{m+1}|): prev1 is θ_m, a is θ_{m+1}
@@ -138,7 +139,7 @@ def _sws_run(x: np.ndarray, p: np.ndarray, dt: float, n: int, stride: int, hist:
                 n_pk += 1
             if a > max_th:
                 max_th = a
-            ey = abs(x[3] - l * th)
+            ey = abs(x3 - l * th)
             if ey > max_ey:
                 max_ey = ey
             if (th > 0.0) != (prev_th > 0.0):
@@ -149,8 +150,16 @@ def _sws_run(x: np.ndarray, p: np.ndarray, dt: float, n: int, stride: int, hist:
         if stride > 0 and (s + 1) % stride == 0:
             r = (s + 1) // stride
             if r < n_rec:
-                for j in range(N_SWS):
-                    hist[r, j] = x[j]
+                hist[r, 0] = x0
+                hist[r, 1] = x1
+                hist[r, 2] = x2
+                hist[r, 3] = x3
+                hist[r, 4] = x4
+    x[0] = x0
+    x[1] = x1
+    x[2] = x2
+    x[3] = x3
+    x[4] = x4
     stats[0] = sum_pk
     stats[1] = n_pk
     stats[2] = max_th

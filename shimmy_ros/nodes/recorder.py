@@ -265,7 +265,6 @@ class Recorder(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.config = self._declare_parameters()
         self._steady = Clock(clock_type=_STEADY)
-        self._clock: Clock = self.get_clock()
         self._defs = MessageDefinitions(self.config.msgdef_paths)
         self._exclude = [re.compile(p) for p in self.config.exclude]
         self._wanted = {expand_topic_name(t, self.get_name(), self.get_namespace()) for t in self.config.topics}
@@ -475,7 +474,7 @@ class Recorder(Node):
 
     def _publish_diagnostics(self) -> None:
         arr = DiagnosticArray()
-        arr.header.stamp = self._clock.now().to_msg()
+        arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [self.status()]
         try:
             self._diag_pub.publish(arr)

@@ -1,0 +1,234 @@
+"""Every message <-> array conversion of the nodes, in one place.
+
+Wheel order of every per-wheel array: FL, FR, RL, RR (``shimmy_ros.core.params.WHEELS``).
+State layout of the full vehicle (``shimmy_ros.core.model``): ``[v_y, ω_z, X, Y, ψ]`` then per
+wheel ``[θ, θ', α, y, y']`` starting at ``WHEEL_OFFSET + 5 i``. The ``fill_*`` functions write
+into an existing message (the simulation re-uses one object per topic: no allocation per
+publish); the ``*_from_msg`` functions return plain numpy arrays.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from rosgraph_msgs.msg import Clock
+from shimmy_msgs.msg import BodyState, NesStates, ShimmyEstimate, SteeringCommand, WheelStates
+
+from shimmy_ros.core.model import WHEEL_OFFSET
+
+THETA = slice(WHEEL_OFFSET, WHEEL_OFFSET + 20, 5)
+THETA_RATE = slice(WHEEL_OFFSET + 1, WHEEL_OFFSET + 20, 5)
+ALPHA = slice(WHEEL_OFFSET + 2, WHEEL_OFFSET + 20, 5)
+NES_Y = slice(WHEEL_OFFSET + 3, WHEEL_OFFSET + 20, 5)
+NES_Y_RATE = slice(WHEEL_OFFSET + 4, WHEEL_OFFSET + 20, 5)
+I_VY, I_WZ, I_X, I_Y, I_PSI = range(5)
+
+
+# --- time ------------------------------------------------------------------------------------
+def seconds_to_stamp(t: float, stamp: Time | None = None) -> Time:
+    """Seconds (≥ 0) -> builtin_interfaces/Time (rounded to the nanosecond)."""
+    ns = int(round(t * 1e9))
+    stamp = Time() if stamp is None else stamp
+    stamp.sec = ns // 1_000_000_000
+    stamp.nanosec = ns % 1_000_000_000
+    return stamp
+
+
+def stamp_to_seconds(stamp: Time) -> float:
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+def clock_msg(t: float, msg: Clock | None = None) -> Clock:
+    msg = Clock() if msg is None else msg
+    seconds_to_stamp(t, msg.clock)
+    return msg
+
+
+# --- orientation -----------------------------------------------------------------------------
+def yaw_to_quaternion(psi: float) -> tuple[float, float, float, float]:
+    """Rotation about z by ``psi`` as (x, y, z, w)."""
+    return 0.0, 0.0, math.sin(0.5 * psi), math.cos(0.5 * psi)
+
+
+def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+# --- chassis state -> messages ----------------------------------------------------------------
+def fill_wheel_states(msg: WheelStates, t: float, x: np.ndarray, lateral_force: np.ndarray,
+                      steer_reference: np.ndarray) -> WheelStates:
+    seconds_to_stamp(t, msg.header.stamp)
+    msg.steer_angle = np.array(x[THETA])
+    msg.steer_rate = np.array(x[THETA_RATE])
+    msg.slip_angle = np.array(x[ALPHA])
+    msg.lateral_force = np.array(lateral_force, dtype=float)
+    msg.steer_reference = np.array(steer_reference, dtype=float)
+    return msg
+
+
+def nes_stroke(x: np.ndarray, l: float) -> tuple[np.ndarray, np.ndarray]:
+    """NES stroke e_y = y − lθ and its rate per wheel."""
+    return x[NES_Y] - l * x[THETA], x[NES_Y_RATE] - l * x[THETA_RATE]
+
+
+def fill_nes_states(msg: NesStates, t: float, x: np.ndarray, l: float, force: np.ndarray,
+                    enabled: Sequence[bool]) -> NesStates:
+    seconds_to_stamp(t, msg.header.stamp)
+    ey, eyd = nes_stroke(x, l)
+    msg.stroke = ey
+    msg.stroke_velocity = eyd
+    msg.force = np.array(force, dtype=float)
+    msg.enabled = [bool(e) for e in enabled]
+    return msg
+
+
+def fill_body_state(msg: BodyState, t: float, x: np.ndarray, u: float) -> BodyState:
+    seconds_to_stamp(t, msg.header.stamp)
+    msg.v_x = float(u)
+    msg.v_y = float(x[I_VY])
+    msg.yaw_rate = float(x[I_WZ])
+    msg.x = float(x[I_X])
+    msg.y = float(x[I_Y])
+    msg.heading = float(x[I_PSI])
+    return msg
+
+
+def fill_pose(msg: PoseStamped, t: float, x: np.ndarray) -> PoseStamped:
+    seconds_to_stamp(t, msg.header.stamp)
+    msg.pose.position.x = float(x[I_X])
+    msg.pose.position.y = float(x[I_Y])
+    msg.pose.position.z = 0.0
+    q = msg.pose.orientation
+    q.x, q.y, q.z, q.w = yaw_to_quaternion(float(x[I_PSI]))
+    return msg
+
+
+def fill_twist(msg: TwistStamped, t: float, x: np.ndarray, u: float) -> TwistStamped:
+    """Body-frame twist (frame ``base_link``): linear (u, v_y, 0), angular (0, 0, ω_z)."""
+    seconds_to_stamp(t, msg.header.stamp)
+    msg.twist.linear.x = float(u)
+    msg.twist.linear.y = float(x[I_VY])
+    msg.twist.angular.z = float(x[I_WZ])
+    return msg
+
+
+# --- messages -> arrays -----------------------------------------------------------------------
+class WheelSample(NamedTuple):
+    t: float
+    steer_angle: np.ndarray
+    steer_rate: np.ndarray
+    slip_angle: np.ndarray
+    lateral_force: np.ndarray
+    steer_reference: np.ndarray
+
+
+def wheel_states_from_msg(msg: WheelStates) -> WheelSample:
+    return WheelSample(stamp_to_seconds(msg.header.stamp), np.asarray(msg.steer_angle, dtype=float),
+                       np.asarray(msg.steer_rate, dtype=float), np.asarray(msg.slip_angle, dtype=float),
+                       np.asarray(msg.lateral_force, dtype=float),
+                       np.asarray(msg.steer_reference, dtype=float))
+
+
+class NesSample(NamedTuple):
+    t: float
+    stroke: np.ndarray
+    stroke_velocity: np.ndarray
+    force: np.ndarray
+    enabled: tuple[bool, ...]
+
+
+def nes_states_from_msg(msg: NesStates) -> NesSample:
+    return NesSample(stamp_to_seconds(msg.header.stamp), np.asarray(msg.stroke, dtype=float),
+                     np.asarray(msg.stroke_velocity, dtype=float), np.asarray(msg.force, dtype=float),
+                     tuple(bool(e) for e in msg.enabled))
+
+
+class BodySample(NamedTuple):
+    t: float
+    v_x: float
+    v_y: float
+    yaw_rate: float
+    x: float
+    y: float
+    heading: float
+
+
+def body_state_from_msg(msg: BodyState) -> BodySample:
+    return BodySample(stamp_to_seconds(msg.header.stamp), msg.v_x, msg.v_y, msg.yaw_rate, msg.x, msg.y,
+                      msg.heading)
+
+
+# --- steering command -------------------------------------------------------------------------
+def steering_command(t: float, reference: Sequence[float], frame_id: str = "") -> SteeringCommand:
+    msg = SteeringCommand()
+    seconds_to_stamp(t, msg.header.stamp)
+    msg.header.frame_id = frame_id
+    msg.steer_reference = np.array(reference, dtype=float)
+    return msg
+
+
+def steering_from_msg(msg: SteeringCommand) -> tuple[float, np.ndarray]:
+    return stamp_to_seconds(msg.header.stamp), np.asarray(msg.steer_reference, dtype=float)
+
+
+# --- shimmy estimate --------------------------------------------------------------------------
+class EstimateSample(NamedTuple):
+    t: float
+    amplitude: np.ndarray
+    frequency: np.ndarray
+    trend: np.ndarray
+    alarm_level: np.ndarray
+    window: float
+
+
+def estimate_msg(t: float, window: float, estimates: Iterable[tuple[Any, int]]) -> ShimmyEstimate:
+    """From ``ShimmyEstimator.estimate()``: per wheel (WindowEstimate, alarm level)."""
+    est = list(estimates)
+    msg = ShimmyEstimate()
+    seconds_to_stamp(t, msg.header.stamp)
+    msg.amplitude = np.array([e.amplitude for e, _ in est], dtype=float)
+    msg.frequency = np.array([e.frequency for e, _ in est], dtype=float)
+    msg.trend = np.array([e.trend for e, _ in est], dtype=np.int8)
+    msg.alarm_level = np.array([a for _, a in est], dtype=np.uint8)
+    msg.window = float(window)
+    return msg
+
+
+def estimate_from_msg(msg: ShimmyEstimate) -> EstimateSample:
+    return EstimateSample(stamp_to_seconds(msg.header.stamp), np.asarray(msg.amplitude, dtype=float),
+                          np.asarray(msg.frequency, dtype=float), np.asarray(msg.trend, dtype=int),
+                          np.asarray(msg.alarm_level, dtype=int), float(msg.window))
+
+
+# --- diagnostics ------------------------------------------------------------------------------
+LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN, "ERROR": DiagnosticStatus.ERROR,
+          "STALE": DiagnosticStatus.STALE}
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    return str(v)
+
+
+def diagnostic_status(name: str, level: str, message: str, values: Mapping[str, Any],
+                      hardware_id: str = "") -> DiagnosticStatus:
+    st = DiagnosticStatus()
+    st.name = name
+    st.level = LEVELS[level]
+    st.message = message
+    st.hardware_id = hardware_id
+    st.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
+    return st
+
+
+def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:
+    return {kv.key: kv.value for kv in status.values}
