@@ -18,13 +18,18 @@ measured from
 
 Transient rule (:class:`SteadyStateRule`)
 -----------------------------------------
-A fresh run lasts ``t_end`` (60 s), a continuation step ``t_step`` (30 s). The statistics are taken
-over the final ``window`` (20 s), split in two halves with amplitudes ``A1``, ``A2``: the run is
-*converged* when ``|A1 − A2| ≤ rtol · max(A1, A2)`` (rtol 0.2: the NES's modulated low branch varies
-by about ±10 % between 10 s windows). An unconverged run is continued by ``t_extend`` and measured
-again, at most ``max_extend`` times. Classification: ``diverged`` (integrator status), ``equilibrium``
-(``A2 < a_eq``), ``transient`` (still not converged), ``periodic`` (``max|θ| / A − 1 <
-modulation_tol``) or ``modulated``.
+A fresh run lasts ``t_end`` (60 s), a continuation step ``t_step`` (30 s); everything before the
+final ``window`` (20 s) is discarded as transient. The window is split in two halves with Eq. 24
+amplitudes ``A1``, ``A2``. The run is *converged* when ``|A1 − A2| ≤ rtol_trend · max(A1, A2)``
+(3 %: a drift slower than about 0.003 1/s passes, i.e. only within ~0.1 m/s of a Hopf speed).
+Otherwise it is continued by ``t_extend`` (40 s) and measured again, at most ``max_extend`` (2)
+times; it is then also converged when its last three half-window amplitudes are not monotone (the
+envelope fluctuates instead of drifting, as the NES's modulated low branch does by about ±10 %
+between 10 s windows) and agree within ``rtol`` (20 %). Classification: ``diverged`` (integrator
+status), ``equilibrium`` (``A2 < a_eq`` = 1e-5 rad), ``transient`` (not converged after the
+extensions: critical slowing down near a Hopf speed), ``periodic`` (``max|θ| / A − 1 <
+modulation_tol`` = 5 %) or ``modulated``. Only converged runs enter clusters, branches, ε and the
+hysteresis test.
 
 How it is fast
 --------------
@@ -99,6 +104,7 @@ class SteadyStateRule:
     t_step: float = 30.0
     window: float = 20.0
     rtol: float = 0.2
+    rtol_trend: float = 0.03
     a_eq: float = 1e-5
     max_extend: int = 2
     t_extend: float = 40.0
@@ -111,8 +117,8 @@ class SteadyStateRule:
                                 f"= (0, {min(self.t_end, self.t_step)}] s")
         if self.t_extend < self.window:
             raise AnalysisError(f"t_extend = {self.t_extend} s must be >= window = {self.window} s")
-        if self.rtol <= 0 or self.a_eq <= 0:
-            raise AnalysisError("rtol and a_eq must be > 0")
+        if self.rtol <= 0 or self.rtol_trend <= 0 or self.a_eq <= 0:
+            raise AnalysisError("rtol, rtol_trend and a_eq must be > 0")
 
     def step(self, cfg: Config) -> float:
         return float(self.dt if self.dt is not None else cfg.simulation.dt)
@@ -121,15 +127,26 @@ class SteadyStateRule:
         return asdict(self)
 
 
-def classify(a1: float, a2: float, max_steer: float, status: int, rule: SteadyStateRule) -> tuple[str, str, bool]:
-    """(kind, trend, converged) of one run from its half-window amplitudes (Eq. 24) ``a1``, ``a2``
-    and ``max|θ|`` over the window; the rule is :class:`SteadyStateRule`."""
+def classify(halves: Sequence[float], max_steer: float, status: int,
+             rule: SteadyStateRule) -> tuple[str, str, bool]:
+    """(kind, trend, converged) of one run (the transient rule of the module docstring).
+
+    ``halves`` are the Eq. 24 amplitudes of the half-windows measured so far, oldest first (two per
+    measurement; an extended run has four, six, ...), ``max_steer`` the max |θ| of the last window.
+    Steady when the last two halves agree within ``rule.rtol_trend``, or when the last three are not
+    monotone (the envelope fluctuates instead of drifting) and agree within ``rule.rtol``."""
     if status != OK:
         return "diverged", "growing", False
+    s = [float(x) for x in halves]
+    a1, a2 = s[-2], s[-1]
     hi = max(a1, a2)
     if hi < rule.a_eq or (a2 < rule.a_eq and a2 <= a1):
         return "equilibrium", "steady" if hi < rule.a_eq else "decaying", True
-    if abs(a1 - a2) > rule.rtol * hi:
+    steady = abs(a1 - a2) <= rule.rtol_trend * hi
+    if not steady and len(s) >= 3:
+        d1, d2 = s[-2] - s[-3], s[-1] - s[-2]
+        steady = d1 * d2 < 0 and max(s[-3:]) <= (1 + rule.rtol) * min(s[-3:])
+    if not steady:
         return "transient", "growing" if a2 > a1 else "decaying", False
     a = 0.5 * (a1 + a2)
     mod = max_steer / a - 1.0 if a > 0 else 0.0
@@ -171,7 +188,8 @@ def _settle(X: np.ndarray, P: np.ndarray, t_run: float, rule: SteadyStateRule, d
             limit: float) -> tuple[_Stats, list[tuple[str, str, bool]]]:
     """Run, then extend the unconverged runs (at most ``rule.max_extend`` times)."""
     st = _run_batch(X, P, t_run, rule, dt, limit)
-    cls = [classify(st.a1[i], st.a2[i], st.max_steer[i], st.status[i], rule) for i in range(len(X))]
+    halves = [[float(st.a1[i]), float(st.a2[i])] for i in range(len(X))]
+    cls = [classify(halves[i], st.max_steer[i], st.status[i], rule) for i in range(len(X))]
     for _ in range(rule.max_extend):
         redo = np.array([i for i, c in enumerate(cls) if c[0] == "transient"], dtype=int)
         if redo.size == 0:
@@ -182,7 +200,8 @@ def _settle(X: np.ndarray, P: np.ndarray, t_run: float, rule: SteadyStateRule, d
         st.final[redo] = s2.final
         st.t_sim[redo] += rule.t_extend
         for j, i in enumerate(redo):
-            cls[i] = classify(s2.a1[j], s2.a2[j], s2.max_steer[j], s2.status[j], rule)
+            halves[i] += [float(s2.a1[j]), float(s2.a2[j])]
+            cls[i] = classify(halves[i], s2.max_steer[j], s2.status[j], rule)
     return st, cls
 
 
@@ -416,6 +435,8 @@ def _one(r: Table, mask: np.ndarray, u: float) -> float:
     if i.size == 0:
         return float("nan")
     j = i[-1]
+    if not r["converged"][j]:
+        return float("nan")  # a transient run says nothing about hysteresis
     return 0.0 if r["kind"][j] == "equilibrium" else float(r["amplitude"][j])
 
 
@@ -750,7 +771,7 @@ def vehicle_bifurcation(cfg: Config, speeds: Sequence[float] = tuple(float(u) fo
             a1, a2 = peak_amplitude(x[w1]), peak_amplitude(x[w2])
             row[f"amp_{name}"] = peak_amplitude(x[w1 | w2])
             if name.startswith("theta_"):
-                kind, _, conv = classify(a1, a2, float(np.max(np.abs(x[w1 | w2]))) if np.any(w1 | w2) else 0.0,
+                kind, _, conv = classify([a1, a2], float(np.max(np.abs(x[w1 | w2]))) if np.any(w1 | w2) else 0.0,
                                          st, rule)
                 row[f"kind_{name}"] = kind
                 conv_all = conv_all and conv
