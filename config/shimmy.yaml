@@ -6,6 +6,21 @@
 # Hopf speeds 14/33 m/s with tyre.F_z = static front load).
 chassis_sim:
   ros__parameters:
+    # --- node settings of chassis_sim (not model keys; see docs/nodes.md) ---------------------
+    mode: "realtime"  # 'realtime' (paced to the wall clock) or 'fast' (as fast as possible)
+    publish_rate: 200.0  # state topics, simulation time; rounded to whole RK4 steps [Hz]
+    clock_rate: 200.0  # /clock, simulation time, at most publish_rate [Hz]
+    max_real_time_factor: 0.0  # fast mode: cap on simulated/wall time, 0 = no cap
+    command_timeout: 0.5  # steering command stale after this much simulation time since reception [s]
+    steer_limit: 0.35  # |steer_reference| above this is refused [rad]
+    stale_ramp_rate: 0.2  # stale reference ramps to 0 at this rate [rad/s]
+    diagnostics_period: 1.0  # /diagnostics period, wall clock [s]
+    duration: 0.0  # stop after this much simulation time, 0 = run until stopped [s]
+    wait_for_subscribers: 0  # start integrating once this many nodes subscribe to the state topics
+    wait_timeout: 10.0  # longest such wait, wall clock; then start anyway [s]
+    world_frame: "world"  # frame_id of pose and body_state
+    body_frame: "base_link"  # frame_id of twist, wheel and NES states
+    # --- model (shimmy_ros.core.params.SCHEMA) -------------------------------------------------
     wheel:
       m_w: 30.0  # unsprung wheel mass m_w [kg]
       J_wz: 6.0  # wheel inertia about its axis z, J_w,z [kg m^2]
@@ -47,3 +62,46 @@ chassis_sim:
       dt: 0.0005  # fixed RK4 step [s]
       initial_steer_angle: [0.001, 0.0, 0.0, 0.0]  # initial steer angle theta(0) per wheel (FL, FR, RL, RR); small values reach the low-amplitude NES branch, large ones (>~0.01) the high LCO [rad]
       divergence_limit: 1.5  # |theta| above which a run is declared diverged [rad]
+
+shimmy_estimator:
+  ros__parameters:
+    publish_rate: 10.0  # /shimmy/estimate, in the time base of the wheel-state stamps [Hz]
+    window: 2.0  # sliding window [s]
+    warn_amplitude: 0.005  # WARN alarm at this mean |peak| steer angle [rad]
+    shimmy_amplitude: 0.02  # SHIMMY alarm at this amplitude [rad]
+    hysteresis: 0.8  # an alarm clears below this fraction of its threshold
+    trend_threshold: 0.05  # |d ln(peak)/dt| below this: steady [1/s]
+    diagnostics_period: 1.0  # wall clock [s]
+
+steer_by_wire:
+  ros__parameters:
+    rate: 50.0  # command rate in the body-state time base [Hz]
+    mode: "yaw_rate"  # 'yaw_rate' (follow /cmd_vel angular.z) or 'lane_keeping' (hold Y = 0)
+    geometry:  # must match the chassis' vehicle.l_f, vehicle.l_r, vehicle.d_T
+      l_f: 1.3  # [m]
+      l_r: 1.5  # [m]
+      d_T: 0.74  # [m]
+    yaw_rate_gain: 0.05  # yaw-rate feedback k_r [rad/(rad/s)]
+    feedforward_gain: 1.0  # scale of the kinematic feedforward L r_d / u
+    understeer_gradient: 0.0  # K_us [rad/(m/s^2)]; 0: neutral steer (the default model)
+    rear_ratio: 0.0  # rear/front steer ratio; negative counter-steers; 0: rear wheels straight
+    ackermann: true  # split each axle's angle to left/right by Ackermann geometry
+    max_steer: 0.2  # clamp of every wheel reference (<= chassis_sim steer_limit) [rad]
+    max_yaw_rate: 0.5  # clamp of the yaw-rate demand [rad/s]
+    min_speed: 1.0  # the law uses at least this speed [m/s]
+    lane:
+      lookahead_time: 1.0  # look-ahead time T_la [s]
+      heading_gain: 2.0  # heading gain k_psi [1/s]
+    filter:
+      enabled: true  # low-pass the references below the shimmy band
+      cutoff_ratio: 0.25  # cut-off = ratio x estimated shimmy frequency
+      cutoff_min: 0.2  # [Hz]
+      cutoff_max: 3.0  # [Hz]
+      nominal_frequency: 6.0  # shimmy frequency assumed without a credible estimate [Hz]
+      min_amplitude: 0.0005  # smallest estimated amplitude whose frequency is trusted [rad]
+    alarm:
+      warn_feedback_scale: 0.5  # feedback gain factor on a wheel in WARN
+      shimmy_feedback_scale: 0.0  # feedback gain factor on a wheel in SHIMMY (feedforward only)
+    cmd_vel_timeout: 1.0  # /cmd_vel older than this (body-state time) = zero demand [s]
+    estimate_timeout: 1.0  # /shimmy/estimate older than this is ignored [s]
+    diagnostics_period: 1.0  # wall clock [s]

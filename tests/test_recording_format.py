@@ -25,15 +25,19 @@ from rosbags.rosbag2 import Reader as Rosbag2Reader
 from shimmy_ros.recording import msgdefs
 from shimmy_ros.recording.errors import BagReadError, BagWriterError, MessageDefinitionNotFound, RecordingError
 from shimmy_ros.recording.reader import Recording
-from shimmy_ros.recording.recover import ScanReport, is_complete, main, recover_bag, recover_file, scan
+from shimmy_ros.recording.recover import ScanReport, is_complete, main, recover_file, scan
 from shimmy_ros.recording.writer import BagWriter, QosProfile, parse_qos_profiles, qos_profiles_yaml
 
 pytestmark = pytest.mark.ros
 
 SHIMMY_TYPES = ["BodyState", "NesStates", "ShimmyEstimate", "SteeringCommand", "WheelStates"]
 OTHER_TYPES = [
-    "std_msgs/msg/String", "std_msgs/msg/Header", "geometry_msgs/msg/PoseStamped",
-    "geometry_msgs/msg/TwistStamped", "diagnostic_msgs/msg/DiagnosticArray", "rosgraph_msgs/msg/Clock",
+    "std_msgs/msg/String",
+    "std_msgs/msg/Header",
+    "geometry_msgs/msg/PoseStamped",
+    "geometry_msgs/msg/TwistStamped",
+    "diagnostic_msgs/msg/DiagnosticArray",
+    "rosgraph_msgs/msg/Clock",
 ]
 ALL_TYPES = [f"shimmy_msgs/msg/{t}" for t in SHIMMY_TYPES] + OTHER_TYPES
 
@@ -48,8 +52,13 @@ def msg_class(type_name: str) -> Any:
 # --- random messages and their flattened form ------------------------------------------------
 
 _INT_RANGES = {
-    "int8": (-128, 127), "uint8": (0, 255), "int16": (-(2**15), 2**15 - 1), "uint16": (0, 2**16 - 1),
-    "int32": (-(2**31), 2**31 - 1), "uint32": (0, 2**32 - 1), "int64": (-(2**63), 2**63 - 1),
+    "int8": (-128, 127),
+    "uint8": (0, 255),
+    "int16": (-(2**15), 2**15 - 1),
+    "uint16": (0, 2**16 - 1),
+    "int32": (-(2**31), 2**31 - 1),
+    "uint32": (0, 2**32 - 1),
+    "int64": (-(2**63), 2**63 - 1),
     "uint64": (0, 2**64 - 1),
 }
 
@@ -77,7 +86,7 @@ def fill(msg: Any, rnd: random.Random) -> Any:
             inner = t[len("sequence<") : -1].split(",")[0]
             n = rnd.randint(0, 3)
             if "/" in inner:
-                setattr(msg, name, [fill(msg_class(inner.replace("/", "/msg/")), rnd) for _ in range(n)])
+                setattr(msg, name, [fill(msg_class(inner.replace("/", "/msg/"))(), rnd) for _ in range(n)])
             else:
                 setattr(msg, name, [_value(inner, rnd) for _ in range(n)])
         elif "[" in t:
@@ -135,16 +144,22 @@ def _normalise(v: Any) -> Any:
     return v
 
 
-def write_bag(tmp_path: Path, messages: dict[str, list[Any]], **kw: Any) -> BagWriter:
-    """Write ``{type: [msg, ...]}`` on topics ``/<pkg>/<Type>``; log time 1 ms apart."""
+def write_bag(
+    tmp_path: Path, messages: dict[str, list[Any]], written: dict[str, list[bytes]] | None = None, **kw: Any
+) -> BagWriter:
+    """Write ``{type: [msg, ...]}`` on topics ``/<pkg>/<Type>``; log time 1 ms apart. The bytes
+    written go to ``written`` (rclpy leaves padding bytes undefined: serializing twice differs)."""
     bag = BagWriter(tmp_path / "bags", "test", **kw)
     t = 1_000_000_000
     for type_name, msgs in messages.items():
         topic = "/" + type_name.replace("/msg/", "/")
-        bag.add_topic(topic, type_name, offered_qos=[QosProfile(depth=7)], type_hash="RIHS01_" + "0" * 64)
+        bag.add_topic(topic, type_name, offered_qos=[QosProfile(depth=7)])
         for m in msgs:
             t += 1_000_000
-            bag.write(topic, serialize_message(m), log_time=t, publish_time=t - 500)
+            data = serialize_message(m)
+            bag.write(topic, data, log_time=t, publish_time=t - 500)
+            if written is not None:
+                written.setdefault(topic, []).append(data)
     bag.close()
     return bag
 
@@ -162,18 +177,30 @@ def test_schema_text_is_rosbag2s_concatenation() -> None:
     sep = "\n" + "=" * 80 + "\nMSG: "
     want = (
         text("geometry_msgs/PoseStamped")
-        + sep + "geometry_msgs/Pose\n" + text("geometry_msgs/Pose")
-        + sep + "geometry_msgs/Point\n" + text("geometry_msgs/Point")
-        + sep + "geometry_msgs/Quaternion\n" + text("geometry_msgs/Quaternion")
-        + sep + "std_msgs/Header\n" + text("std_msgs/Header")
-        + sep + "builtin_interfaces/Time\n" + text("builtin_interfaces/Time")
+        + sep
+        + "geometry_msgs/Pose\n"
+        + text("geometry_msgs/Pose")
+        + sep
+        + "geometry_msgs/Point\n"
+        + text("geometry_msgs/Point")
+        + sep
+        + "geometry_msgs/Quaternion\n"
+        + text("geometry_msgs/Quaternion")
+        + sep
+        + "std_msgs/Header\n"
+        + text("std_msgs/Header")
+        + sep
+        + "builtin_interfaces/Time\n"
+        + text("builtin_interfaces/Time")
     )
     assert msgdefs.build_schema("geometry_msgs/msg/PoseStamped") == want
     # each dependency once, even when reached twice (Header via Array and via nothing else)
     diag = msgdefs.build_schema("diagnostic_msgs/msg/DiagnosticArray")
     assert [line for line in diag.splitlines() if line.startswith("MSG: ")] == [
-        "MSG: diagnostic_msgs/DiagnosticStatus", "MSG: diagnostic_msgs/KeyValue",
-        "MSG: std_msgs/Header", "MSG: builtin_interfaces/Time",
+        "MSG: diagnostic_msgs/DiagnosticStatus",
+        "MSG: diagnostic_msgs/KeyValue",
+        "MSG: std_msgs/Header",
+        "MSG: builtin_interfaces/Time",
     ]
     wheel = msgdefs.build_schema("shimmy_msgs/msg/WheelStates")
     assert wheel.startswith(msgdefs.read_definition("shimmy_msgs/WheelStates"))
@@ -249,8 +276,8 @@ def test_round_trip_every_type_field_by_field(tmp_path: Path) -> None:
 def test_independent_readers_decode_every_message(tmp_path: Path) -> None:
     rnd = random.Random(3)
     msgs = {t: [fill(msg_class(t)(), rnd) for _ in range(10)] for t in ALL_TYPES}
-    bag = write_bag(tmp_path, msgs)
-    data = {"/" + t.replace("/msg/", "/"): [serialize_message(m) for m in ms] for t, ms in msgs.items()}
+    data: dict[str, list[bytes]] = {}
+    bag = write_bag(tmp_path, msgs, data)
     # rosbags on the bag directory: metadata.yaml, schemas, CDR
     with AnyReader([bag.path]) as reader:
         assert reader.message_count == sum(len(v) for v in data.values())
@@ -263,7 +290,11 @@ def test_independent_readers_decode_every_message(tmp_path: Path) -> None:
         assert len(qos) == 1 and qos[0].depth == 7
     with Rosbag2Reader(bag.path) as r2:
         assert r2.message_count == sum(len(v) for v in data.values())
-        assert {c.topic: c.digest for c in r2.connections}["/std_msgs/String"] == "RIHS01_" + "0" * 64
+        # the RIHS01 hashes came from the installed type descriptions; AnyReader above recomputed
+        # and checked them from the schemas
+        digests = {c.topic: c.digest for c in r2.connections}
+        assert digests["/std_msgs/String"] == "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18"
+        assert all(d.startswith("RIHS01_") for d in digests.values())
     # mcap + mcap_ros2 on the file, header and channel metadata as rosbag2 writes them
     (path,) = bag.files
     with open(path, "rb") as f:
@@ -442,8 +473,9 @@ def test_reads_rosbag2_style_files(tmp_path: Path, compression: CompressionType)
     with open(path, "wb") as f:
         w = Writer(f, chunk_size=4096, compression=compression, enable_crcs=False)
         w.start(profile="ros2", library="libmcap 1.4.0")
-        sid = w.register_schema("geometry_msgs/msg/PoseStamped", "ros2msg",
-                                msgdefs.build_schema("geometry_msgs/msg/PoseStamped").encode())
+        sid = w.register_schema(
+            "geometry_msgs/msg/PoseStamped", "ros2msg", msgdefs.build_schema("geometry_msgs/msg/PoseStamped").encode()
+        )
         cid = w.register_channel("/pose", "cdr", sid, {"offered_qos_profiles": "", "topic_type_hash": ""})
         for i, m in enumerate(poses):
             w.add_message(cid, log_time=10**9 + i, data=serialize_message(m), publish_time=10**9 + i)
@@ -492,3 +524,28 @@ def test_reader_errors(tmp_path: Path) -> None:
     with pytest.raises(BagReadError, match="no topic /other"):
         rec.arrays("/other")
     shutil.rmtree(bag.path)
+
+
+def test_recording_package_imports_no_ros(small_chunk_bag: BagWriter) -> None:
+    """Import every module of shimmy_ros.recording and read a bag with ROS imports blocked."""
+    import subprocess
+    import sys
+
+    code = f"""
+import importlib.abc, sys
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        top = name.split('.')[0]
+        if top.startswith(('rclpy', 'rosidl', 'rmw', 'rcl_', 'ament')) or top.endswith('_msgs') \\
+                or top in ('builtin_interfaces', 'rosbags'):
+            raise ImportError('blocked ROS import: ' + name)
+sys.meta_path.insert(0, Block())
+import shimmy_ros.recording.msgdefs, shimmy_ros.recording.writer, shimmy_ros.recording.reader
+import shimmy_ros.recording.recover, shimmy_ros.recording.errors
+from shimmy_ros.recording.reader import Recording
+a = Recording({str(small_chunk_bag.path)!r}).arrays('/shimmy_msgs/WheelStates')
+assert a['steer_angle'].shape == (600, 4)
+print('ok')
+"""
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr

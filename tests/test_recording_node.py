@@ -187,7 +187,7 @@ def test_signal_finishes_file_with_every_message(start_ros_python, tmp_path: Pat
     time.sleep(1.0)  # let the recorder take what is acknowledged
     assert stop_with(rec_proc, sig) == 0, rec_proc.output()
     log = rec_proc.output()
-    assert "recorder: /wheel_states: received 2000, written 2000" in log, log
+    assert "/wheel_states: received 2000, written 2000" in log, log
     assert re.search(r"recorder: received \d+, wrote \d+ messages on \d+ topics to ", log), log
 
     bag = bag_dir(out)
@@ -207,8 +207,9 @@ def test_signal_finishes_file_with_every_message(start_ros_python, tmp_path: Pat
 
 def test_sigkill_then_recover_keeps_complete_chunks(start_ros_python, tmp_path: Path) -> None:
     out = tmp_path / "bags"
-    rec_proc = start_recorder(start_ros_python, out, "--topics", "/wheel_states", "--ros-args",
-                              "-p", "chunk_size:=16384")
+    rec_proc = start_recorder(
+        start_ros_python, out, "--topics", "/wheel_states", "--ros-args", "-p", "chunk_size:=16384"
+    )
     pub = start_publisher(start_ros_python, "--rate", "1000", "--count", "1500")
     n = published_count(pub, 60)
     time.sleep(1.0)
@@ -226,7 +227,8 @@ def test_sigkill_then_recover_keeps_complete_chunks(start_ros_python, tmp_path: 
     rep = recover_file(src, tmp_path / "recovered.mcap")
     assert rep.scan.kept == {"/wheel_states": expected}
     assert rep.written == expected
-    assert rep.scan.records_discarded >= (1 if expected < n else 0)
+    # what was in memory (the open chunk) never reached the disk; a torn tail would be counted
+    assert rep.scan.bytes_discarded == src.stat().st_size - rep.scan.good_end
     with open(tmp_path / "recovered.mcap", "rb") as f:
         reader = make_reader(f)
         assert reader.get_summary().statistics.message_count == expected
@@ -246,19 +248,29 @@ def test_sigkill_then_recover_keeps_complete_chunks(start_ros_python, tmp_path: 
 
 def test_1khz_30s_no_loss_split_by_size(start_ros_python, tmp_path: Path) -> None:
     out = tmp_path / "bags"
-    rec_proc = start_recorder(start_ros_python, out, "--max-bag-size", "2000000",
-                              "--exclude", "^/rosout$", "^/parameter_events$")
+    rec_proc = start_recorder(
+        start_ros_python, out, "--max-bag-size", "2000000", "--exclude", "^/rosout$", "^/parameter_events$"
+    )
     pub = start_publisher(start_ros_python, "--rate", "1000", "--count", "30000")
     n = published_count(pub, 90)
     time.sleep(1.0)
     assert stop_with(rec_proc, signal.SIGINT) == 0, rec_proc.output()
-    assert f"recorder: /wheel_states: received {n}, written {n}" in rec_proc.output()
+    assert f"/wheel_states: received {n}, written {n}" in rec_proc.output()
     bag = bag_dir(out)
     rec = Recording(bag)
     assert rec.complete and len(rec.files) >= 3
     assert "/rosout" not in rec.topics() and "/diagnostics" in rec.topics()
     assert rec.message_count("/wheel_states") == n == 30000
     assert_all_stamps(rec, "/wheel_states", n)
+    # the recorder's own 1 Hz status, recorded like any other /diagnostics publication
+    diag = rec.arrays("/diagnostics")
+    assert 25 <= len(diag["t"]) <= 45
+    written = []
+    for statuses in diag["status"]:
+        (status,) = [s for s in statuses if s["name"] == "recorder"]
+        kv = {v["key"]: v["value"] for v in status["values"]}
+        written.append(int(kv.get("/wheel_states written", 0)))
+    assert written == sorted(written) and 0 < written[-1] <= n
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert info["relative_file_paths"] == [f.name for f in rec.files]
     assert [f["path"] for f in info["files"]] == [f.name for f in rec.files]
@@ -274,8 +286,9 @@ def test_late_topic_is_recorded(start_ros_python, tmp_path: Path) -> None:
     rec_proc = start_recorder(start_ros_python, out, "--topics", "/wheel_states", "/late")
     pub = start_publisher(start_ros_python, "--rate", "500", "--count", "500")
     n = published_count(pub, 60)
-    late = start_publisher(start_ros_python, "--topic", "/late", "--type", "string", "--rate", "200",
-                           "--count", "300", name="late")
+    late = start_publisher(
+        start_ros_python, "--topic", "/late", "--type", "string", "--rate", "200", "--count", "300", name="late"
+    )
     m = published_count(late, 60)
     time.sleep(1.0)
     assert stop_with(rec_proc, signal.SIGINT) == 0

@@ -273,7 +273,7 @@ class CommandGate:
 
     def check(self, ref: Sequence[float]) -> str | None:
         """None if acceptable, else the reason (names wheel, value and limit)."""
-        values = list(ref)
+        values = [float(v) for v in ref]
         if len(values) != self.n:
             return f"steer_reference has {len(values)} values, expected {self.n}"
         names = ("FL", "FR", "RL", "RR")

@@ -40,6 +40,12 @@ def seconds_to_stamp(t: float, stamp: Time | None = None) -> Time:
     return stamp
 
 
+def _stamp(t: float | Time) -> Time:
+    """A Time for the ``fill_*`` functions: seconds are converted, a Time is used as it is (the
+    simulation converts once per cycle and shares one Time among its messages)."""
+    return t if isinstance(t, Time) else seconds_to_stamp(t)
+
+
 def stamp_to_seconds(stamp: Time) -> float:
     return stamp.sec + 1e-9 * stamp.nanosec
 
@@ -61,9 +67,9 @@ def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
 
 
 # --- chassis state -> messages ----------------------------------------------------------------
-def fill_wheel_states(msg: WheelStates, t: float, x: np.ndarray, lateral_force: np.ndarray,
+def fill_wheel_states(msg: WheelStates, t: float | Time, x: np.ndarray, lateral_force: np.ndarray,
                       steer_reference: np.ndarray) -> WheelStates:
-    seconds_to_stamp(t, msg.header.stamp)
+    msg.header.stamp = _stamp(t)
     msg.steer_angle = np.array(x[THETA])
     msg.steer_rate = np.array(x[THETA_RATE])
     msg.slip_angle = np.array(x[ALPHA])
@@ -77,9 +83,9 @@ def nes_stroke(x: np.ndarray, l: float) -> tuple[np.ndarray, np.ndarray]:
     return x[NES_Y] - l * x[THETA], x[NES_Y_RATE] - l * x[THETA_RATE]
 
 
-def fill_nes_states(msg: NesStates, t: float, x: np.ndarray, l: float, force: np.ndarray,
+def fill_nes_states(msg: NesStates, t: float | Time, x: np.ndarray, l: float, force: np.ndarray,
                     enabled: Sequence[bool]) -> NesStates:
-    seconds_to_stamp(t, msg.header.stamp)
+    msg.header.stamp = _stamp(t)
     ey, eyd = nes_stroke(x, l)
     msg.stroke = ey
     msg.stroke_velocity = eyd
@@ -88,8 +94,8 @@ def fill_nes_states(msg: NesStates, t: float, x: np.ndarray, l: float, force: np
     return msg
 
 
-def fill_body_state(msg: BodyState, t: float, x: np.ndarray, u: float) -> BodyState:
-    seconds_to_stamp(t, msg.header.stamp)
+def fill_body_state(msg: BodyState, t: float | Time, x: np.ndarray, u: float) -> BodyState:
+    msg.header.stamp = _stamp(t)
     msg.v_x = float(u)
     msg.v_y = float(x[I_VY])
     msg.yaw_rate = float(x[I_WZ])
@@ -99,8 +105,8 @@ def fill_body_state(msg: BodyState, t: float, x: np.ndarray, u: float) -> BodySt
     return msg
 
 
-def fill_pose(msg: PoseStamped, t: float, x: np.ndarray) -> PoseStamped:
-    seconds_to_stamp(t, msg.header.stamp)
+def fill_pose(msg: PoseStamped, t: float | Time, x: np.ndarray) -> PoseStamped:
+    msg.header.stamp = _stamp(t)
     msg.pose.position.x = float(x[I_X])
     msg.pose.position.y = float(x[I_Y])
     msg.pose.position.z = 0.0
@@ -109,9 +115,9 @@ def fill_pose(msg: PoseStamped, t: float, x: np.ndarray) -> PoseStamped:
     return msg
 
 
-def fill_twist(msg: TwistStamped, t: float, x: np.ndarray, u: float) -> TwistStamped:
+def fill_twist(msg: TwistStamped, t: float | Time, x: np.ndarray, u: float) -> TwistStamped:
     """Body-frame twist (frame ``base_link``): linear (u, v_y, 0), angular (0, 0, ω_z)."""
-    seconds_to_stamp(t, msg.header.stamp)
+    msg.header.stamp = _stamp(t)
     msg.twist.linear.x = float(u)
     msg.twist.linear.y = float(x[I_VY])
     msg.twist.angular.z = float(x[I_WZ])
@@ -165,7 +171,7 @@ def body_state_from_msg(msg: BodyState) -> BodySample:
 
 
 # --- steering command -------------------------------------------------------------------------
-def steering_command(t: float, reference: Sequence[float], frame_id: str = "") -> SteeringCommand:
+def steering_command(t: float, reference: Sequence[float] | np.ndarray, frame_id: str = "") -> SteeringCommand:
     msg = SteeringCommand()
     seconds_to_stamp(t, msg.header.stamp)
     msg.header.frame_id = frame_id

@@ -18,7 +18,9 @@ The work is done by :class:`shimmy_ros.recording.writer.BagWriter` (ROS-free). T
 
 SIGINT and SIGTERM set a flag (rclpy's own signal handlers are not installed, so no exception can
 interrupt a write half-way); the spin loop then ends, the bag is finished with plain file I/O,
-the counts are logged and a final summary line is printed. Single-threaded executor.
+the counts are logged and a final summary line is printed on stdout. Single-threaded executor;
+each topic's callback also takes up to ``drain_batch`` messages already queued (see
+:class:`_TopicCallback`), which is what lets one Python thread keep up with >= 8k msg/s.
 """
 
 from __future__ import annotations
@@ -41,7 +43,6 @@ from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
     ParameterDescriptor,
-    ParameterType,
     SetParametersResult,
 )
 from rclpy.clock import Clock, ClockType
@@ -88,6 +89,7 @@ class RecorderConfig:
     poll_period: float = 0.5
     diagnostics_period: float = 1.0
     msgdef_paths: tuple[str, ...] = ()
+    drain_batch: int = 100
 
 
 _DESCRIPTIONS: dict[str, tuple[str, Any]] = {
@@ -128,6 +130,11 @@ _DESCRIPTIONS: dict[str, tuple[str, Any]] = {
     "diagnostics_period": (
         "Period of the status on /diagnostics [s] (steady clock); 0: off",
         FloatingPointRange(from_value=0.0, to_value=3600.0, step=0.0),
+    ),
+    "drain_batch": (
+        "Messages a topic's callback takes from its queue after the one the executor handed over "
+        "(fewer executor cycles under load); 0: one message per callback",
+        IntegerRange(from_value=0, to_value=100_000, step=0),
     ),
     "msgdef_paths": (
         "Extra install prefixes searched for share/<pkg>/msg/<Type>.msg before AMENT_PREFIX_PATH",
@@ -234,16 +241,36 @@ class TopicState:
 
 class _TopicCallback:
     """Subscription callback of one topic: stamp, write, count. Takes ``(data, info)`` so rclpy
-    passes the MessageInfo (source timestamp = publish time)."""
+    passes the MessageInfo (source timestamp = publish time).
 
-    __slots__ = ("node", "st", "write", "now")
+    After the message the executor handed over, it takes up to ``drain`` more that are already
+    waiting in the subscription's queue (the executor's own ``take_message`` call), so a busy
+    topic costs one wait-set cycle per batch instead of one per message; the cap keeps timers
+    and other topics served.
+    """
 
-    def __init__(self, node: Recorder, st: TopicState):
+    __slots__ = ("node", "st", "write", "now", "sub", "drain")
+
+    def __init__(self, node: Recorder, st: TopicState, drain: int):
         self.node, self.st = node, st
         self.write = node.writer.write
         self.now = node.get_clock().now
+        self.sub: Any = None  # set once the subscription exists
+        self.drain = drain
 
     def __call__(self, data: bytes, info: MessageInfo) -> None:
+        self._one(data, info)
+        sub = self.sub
+        if sub is None or not self.drain:
+            return
+        for _ in range(self.drain):
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, True)
+            if taken is None:
+                return
+            self._one(taken[0], taken[1])
+
+    def _one(self, data: bytes, info: MessageInfo) -> None:
         st = self.st
         st.received += 1
         if self.node.write_error is not None:
@@ -306,10 +333,12 @@ class Recorder(Node):
             elif isinstance(rng, FloatingPointRange):
                 desc.floating_point_range = [rng]
             if isinstance(default, tuple):
-                desc.type = ParameterType.PARAMETER_STRING_ARRAY
-                default = list(default)
-            value = self.declare_parameter(name, default, desc).value
-            values[name] = tuple(value) if isinstance(default, list) else value
+                # rclpy types an empty list default as BYTE_ARRAY, which then refuses a string
+                # list override: declare the type only (unset = the empty default).
+                value: list[str] | None = self.declare_parameter(name, Parameter.Type.STRING_ARRAY, desc).value
+                values[name] = tuple(value) if value is not None else default
+            else:
+                values[name] = self.declare_parameter(name, default, desc).value
         return RecorderConfig(**values)
 
     def _on_set_parameters(self, params: list[Parameter[Any]]) -> SetParametersResult:
@@ -343,8 +372,11 @@ class Recorder(Node):
                 self.get_logger().info(f"{st.name}: resolved: {old}")
         elif old != text:
             st.problems[kind] = text
-            log = self.get_logger().error if level >= 2 else self.get_logger().warning
-            log(f"{st.name}: {text}")
+            # (rclpy refuses one call site logging at two severities)
+            if level >= 2:
+                self.get_logger().error(f"{st.name}: {text}")
+            else:
+                self.get_logger().warning(f"{st.name}: {text}")
         st.level = max([0] + [2 if k in ("type", "definition", "import", "write") else 1 for k in st.problems])
 
     def _poll(self) -> None:
@@ -398,9 +430,11 @@ class Recorder(Node):
         events = SubscriptionEventCallbacks(
             incompatible_qos=functools.partial(self._on_incompatible, st),
             message_lost=functools.partial(self._on_lost, st),
+            incompatible_type=functools.partial(self._on_incompatible_type, st),
         )
-        self._subs[st.name] = self.create_subscription(
-            msg_type, st.name, _TopicCallback(self, st), qos, raw=True, event_callbacks=events
+        callback = _TopicCallback(self, st, self.config.drain_batch)
+        self._subs[st.name] = callback.sub = self.create_subscription(
+            msg_type, st.name, callback, qos, raw=True, event_callbacks=events
         )
         st.subscribed, st.qos = True, qos
         st.gids = {bytes(i.endpoint_gid) for i in infos}
@@ -432,6 +466,13 @@ class Recorder(Node):
             "incompatible_event",
             f"{ev.total_count} publisher(s) with incompatible QoS (last policy: {policy}); "
             "their messages are NOT recorded",
+        )
+
+    def _on_incompatible_type(self, st: TopicState, ev: Any) -> None:
+        self.report(
+            st,
+            "incompatible_type",
+            f"{ev.total_count} publisher(s) of another type on this topic; their messages are NOT recorded",
         )
 
     def _on_lost(self, st: TopicState, ev: Any) -> None:
@@ -490,11 +531,20 @@ class Recorder(Node):
         }
 
     def close(self) -> str:
-        """Finish the bag (idempotent); returns the one-line summary."""
+        """Finish the bag (idempotent: the first call also logs the counts of every topic and
+        the problems still open); returns the one-line summary."""
+        counts = self.counts()
         if not self._closed:
             self._closed = True
-            self.writer.close()
-        counts = self.counts()
+            try:
+                self.writer.close()
+            finally:
+                log = self.get_logger()
+                for name, (received, written) in counts.items():
+                    log.info(f"{name}: received {received}, written {written}")
+                for st in self._states.values():
+                    for text in st.problems.values():
+                        log.warning(f"{st.name}: {text}")
         received = sum(r for r, _ in counts.values())
         written = sum(w for _, w in counts.values())
         files = self.writer.files
@@ -508,20 +558,21 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="recorder",
         description=(
-            "Record ROS 2 topics into a rosbag2-compatible MCAP bag directory "
-            "(<output_dir>/<prefix>_YYYY_MM_DD-HH_MM_SS/ with <name>_N.mcap files and metadata.yaml). "
-            "Stop with Ctrl-C (SIGINT) or SIGTERM: every received message is written and the file "
-            "finished. A file left by SIGKILL can be repaired with "
-            "'python -m shimmy_ros.recording.recover'."
+            "Record ROS 2 topics into a rosbag2-compatible MCAP bag directory\n"
+            "<output_dir>/<prefix>_YYYY_MM_DD-HH_MM_SS/ (<name>_N.mcap files and metadata.yaml).\n"
+            "Stop with Ctrl-C (SIGINT) or SIGTERM: every received message is written and the file\n"
+            "finished. A file left by SIGKILL is repaired by: python -m shimmy_ros.recording.recover"
         ),
         epilog=(
-            "ROS arguments pass through after --ros-args, e.g.\n"
-            "  recorder --ros-args -p output_dir:=/tmp/bags -p topics:=\"['/wheel_states']\" "
-            "-p exclude:=\"['^/rosout$']\" -p max_bag_size:=100000000 -p use_sim_time:=true\n"
-            "Parameters: topics, exclude, include_hidden, output_dir, prefix, max_bag_size [bytes], "
-            "max_bag_duration [s], chunk_size [bytes], compression, qos_depth, poll_period [s], "
-            "diagnostics_period [s], msgdef_paths, use_sim_time.\n"
-            "The options above are shortcuts for some of them and win over --ros-args -p."
+            "ROS arguments pass through after --ros-args (node name, remappings, parameters), e.g.\n"
+            "  python -m shimmy_ros.nodes.recorder --ros-args -p output_dir:=/tmp/bags \\\n"
+            "      -p topics:=\"['/wheel_states']\" -p exclude:=\"['^/rosout$']\" \\\n"
+            "      -p max_bag_size:=100000000 -p use_sim_time:=true\n"
+            "  python -m shimmy_ros.nodes.recorder -o /tmp/bags --topics /wheel_states /body_state\n"
+            "Parameters (all read-only): topics, exclude, include_hidden, output_dir, prefix,\n"
+            "max_bag_size [bytes], max_bag_duration [s], chunk_size [bytes], compression, qos_depth,\n"
+            "poll_period [s], diagnostics_period [s], msgdef_paths; and use_sim_time.\n"
+            "The options above set some of them and win over --ros-args -p."
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -589,8 +640,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             except RecordingError as err:
                 print(f"recorder: error finishing the bag: {err}", file=sys.stderr, flush=True)
                 rc = 1
-            for name, (received, written) in node.counts().items():
-                print(f"recorder: {name}: received {received}, written {written}", flush=True)
             if node.write_error:
                 rc = 1
             executor.remove_node(node)

@@ -35,7 +35,13 @@ from typing import Any
 
 import rclpy
 import rclpy.utilities
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
 from rclpy.exceptions import ParameterException
 from rclpy.executors import (
     ConditionReachedException,
@@ -60,7 +66,7 @@ ROS_STANDARD_PREFIXES = ("qos_overrides.",)
 def node_spec(key: str, default: Any, unit: str, description: str, lo: float | None = None,
               hi: float | None = None, *, lo_open: bool = False, hi_open: bool = False, kind: str = "float",
               choices: tuple[str, ...] = (), runtime: bool = True) -> ParamSpec:
-    """A node-level parameter (not a model key). Kinds: float, bool, str, choice, float4, bool4."""
+    """A node-level parameter (not a model key). Kinds: float, int, bool, str, choice, float4, bool4."""
     return ParamSpec(key, default, unit, description, lo, hi, lo_open, hi_open, kind=kind, choices=choices,
                      runtime=runtime)
 
@@ -75,6 +81,11 @@ def check_value(spec: ParamSpec, value: Any) -> Any:
         if not isinstance(value, str):
             raise ConfigError(f"{spec.key} = {value!r} is not a string")
         return value
+    if spec.kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{spec.key} = {value!r} is not an integer: allowed {range_text(spec)}")
+        spec.check_number(value)
+        return value
     return spec.check(value)
 
 
@@ -83,6 +94,8 @@ def range_text(spec: ParamSpec) -> str:
         return "true or false"
     if spec.kind == "str":
         return "a string"
+    if spec.kind == "int":
+        return f"integers in {spec.range_text()}"
     if spec.kind == "float" and spec.lo is None and spec.hi is None:
         return f"any finite number{' ' + spec.unit if spec.unit else ''}"
     return spec.range_text()
@@ -90,6 +103,7 @@ def range_text(spec: ParamSpec) -> str:
 
 _ROS_TYPES = {
     "float": ParameterType.PARAMETER_DOUBLE,
+    "int": ParameterType.PARAMETER_INTEGER,
     "bool": ParameterType.PARAMETER_BOOL,
     "str": ParameterType.PARAMETER_STRING,
     "choice": ParameterType.PARAMETER_STRING,
@@ -109,6 +123,8 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
         additional_constraints="allowed " + range_text(spec),
         read_only=not spec.runtime,
     )
+    if spec.kind == "int" and spec.lo is not None and spec.hi is not None:
+        d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)]
     if spec.kind in ("float", "float4") and (spec.lo is not None or spec.hi is not None):
         d.floating_point_range = [FloatingPointRange(
             from_value=-math.inf if spec.lo is None else float(spec.lo),
@@ -126,6 +142,8 @@ def to_ros(spec: ParamSpec, value: Any) -> Any:
         return [bool(v) for v in value]
     if spec.kind == "float":
         return float(value)
+    if spec.kind == "int":
+        return int(value)
     return value
 
 
@@ -207,23 +225,39 @@ class NodeParameters:
         return self.built
 
     # -- runtime -----------------------------------------------------------------------------
+    def _candidate(self, params: list[Parameter]) -> tuple[dict[str, Any], Any]:
+        """The complete new value set and what it builds; ConfigError if invalid."""
+        candidate = dict(self.values)
+        for p in params:
+            if p.name in self.specs:
+                spec = self.specs[p.name]
+                candidate[p.name] = check_value(spec, from_ros(spec, p.value))
+        return candidate, self._validate(candidate)
+
     def _pre_set(self, params: list[Parameter]) -> list[Parameter]:
-        return [_coerce_parameter(self.specs[p.name], p) if p.name in self.specs else p for p in params]
+        """Coerce integers for doubles; log and count every refusal here, because rclpy's own
+        descriptor checks (range, read-only) refuse before the on-set callback runs."""
+        params = [_coerce_parameter(self.specs[p.name], p) if p.name in self.specs else p for p in params]
+        reason = ""
+        read_only = [p.name for p in params if p.name in self.specs and not self.specs[p.name].runtime]
+        if read_only:
+            reason = f"{', '.join(read_only)}: read-only (set at start-up only)"
+        else:
+            try:
+                self._candidate(params)
+            except ConfigError as err:
+                reason = str(err)
+        if reason:
+            self.refusals += 1
+            self.last_refusal = reason
+            self.node.get_logger().warning(f"parameter change refused: {reason}")
+        return params
 
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
-        candidate = dict(self.values)
         try:
-            for p in params:
-                if p.name in self.specs:
-                    spec = self.specs[p.name]
-                    candidate[p.name] = check_value(spec, from_ros(spec, p.value))
-            built = self._validate(candidate)
+            self._pending = self._candidate(params)
         except ConfigError as err:
-            self.refusals += 1
-            self.last_refusal = str(err)
-            self.node.get_logger().warning(f"parameter change refused: {err}")
             return SetParametersResult(successful=False, reason=str(err))
-        self._pending = (candidate, built)
         return SetParametersResult(successful=True)
 
     def _post_set(self, params: list[Parameter]) -> None:
@@ -249,14 +283,13 @@ def _show(v: Any) -> str:
     return str(v).lower() if isinstance(v, bool) else str(v)
 
 
-def parameter_table(specs: Iterable[ParamSpec], width: int = 100) -> str:
+def parameter_table(specs: Iterable[ParamSpec]) -> str:
     """Plain-text table of parameters (for ``--help`` and the docs)."""
     lines = []
     for s in specs:
         flag = "runtime" if s.runtime else "read-only"
         lines.append(f"  {s.key} = {_show(s.default)}   [{range_text(s)}; {flag}]")
         lines.append(f"      {s.description}")
-    del width
     return "\n".join(lines)
 
 
@@ -310,6 +343,11 @@ def overrides_from_args(pairs: Mapping[str, Any]) -> list[Parameter]:
     return [Parameter(k, value=v) for k, v in pairs.items() if v is not None]
 
 
+def _rcl_message(err: Exception) -> str:
+    """rcl error text without its C source locations (``, at /project/src/...``)."""
+    return str(err).split(", at /")[0]
+
+
 def run_node(prog: str, argv: Sequence[str] | None, parser: argparse.ArgumentParser,
              make_node: Callable[[argparse.Namespace], Node],
              loop: Callable[[Any, Executor, StopFlag], int] | None = None) -> int:
@@ -318,12 +356,16 @@ def run_node(prog: str, argv: Sequence[str] | None, parser: argparse.ArgumentPar
 
     Exit status: 0 normal end or signal, 2 configuration error, 1 other error."""
     args_list = list(sys.argv[1:] if argv is None else argv)
-    user = rclpy.utilities.remove_ros_args(args=args_list)
+    try:
+        user = rclpy.utilities.remove_ros_args(args=[prog, *args_list])[1:]
+    except Exception as err:  # rcl: bad --ros-args, unreadable or invalid params file
+        print(f"{prog}: error: invalid ROS arguments: {_rcl_message(err)}", file=sys.stderr, flush=True)
+        return 2
     args = parser.parse_args([a for a in user if a != "--"])
     try:
         rclpy.init(args=[prog, *args_list], signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as err:  # rcl: bad --ros-args, unreadable or invalid params file
-        print(f"{prog}: error: cannot initialise ROS: {err}", file=sys.stderr, flush=True)
+    except Exception as err:
+        print(f"{prog}: error: cannot initialise ROS: {_rcl_message(err)}", file=sys.stderr, flush=True)
         return 2
     stop = StopFlag().install()
     executor = SingleThreadedExecutor()

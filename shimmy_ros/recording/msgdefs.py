@@ -11,6 +11,7 @@ one file in sorted order, each preceded by ``"\\n" + "=" * 80 + "\\nMSG: pkg/Typ
 
 from __future__ import annotations
 
+import json
 import os
 import re
 from collections.abc import Iterable, Sequence
@@ -101,9 +102,7 @@ def _candidates(prefix: Path, pkg: str, ns: str, name: str) -> list[Path]:
     return [prefix / "share" / pkg / ns / f"{name}.msg", prefix / pkg / ns / f"{name}.msg"]
 
 
-def find_definition(
-    type_name: str, paths: Sequence[PathLike] | None = None, *, needed_by: str | None = None
-) -> Path:
+def find_definition(type_name: str, paths: Sequence[PathLike] | None = None, *, needed_by: str | None = None) -> Path:
     """Path of the ``.msg`` file of ``type_name`` (``pkg/msg/Type`` or ``pkg/Type``).
 
     ``paths`` are searched before ``AMENT_PREFIX_PATH``; each is an install prefix
@@ -155,6 +154,7 @@ class MessageDefinitions:
         self.paths: list[Path] = [Path(p) for p in (paths or [])]
         self._texts: dict[str, str] = {}
         self._schemas: dict[str, str] = {}
+        self._hashes: dict[str, str] = {}
 
     def text(self, type_name: str, *, needed_by: str | None = None) -> str:
         key = short_type_name(type_name)
@@ -163,6 +163,27 @@ class MessageDefinitions:
             with open(path, encoding="utf-8", newline="") as f:
                 self._texts[key] = f.read()
         return self._texts[key]
+
+    def type_hash(self, type_name: str) -> str:
+        """The ``RIHS01_...`` type hash from the ``share/<pkg>/msg/<Type>.json`` type description
+        that rosidl installs next to the ``.msg`` file; ``""`` when there is none."""
+        key = short_type_name(type_name)
+        if key in self._hashes:
+            return self._hashes[key]
+        value = ""
+        try:
+            path = find_definition(key, self.paths).with_suffix(".json")
+            with open(path, encoding="utf-8") as f:
+                doc = json.load(f)
+            full = full_type_name(key)
+            for entry in doc.get("type_hashes", []):
+                if entry.get("type_name") == full:
+                    value = str(entry.get("hash_string", ""))
+                    break
+        except (OSError, ValueError, AttributeError, MessageDefinitionError):
+            value = ""
+        self._hashes[key] = value
+        return value
 
     def schema(self, type_name: str) -> str:
         """The rosbag2 ``ros2msg`` schema text of ``type_name`` with all its dependencies."""
@@ -320,9 +341,7 @@ def split_schema(schema_name: str, schema_text: str) -> dict[str, str]:
 
 def parse_schema(schema_name: str, schema_text: str) -> dict[str, MessageSpec]:
     """Parse a concatenated ``ros2msg`` schema: ``{'pkg/Type': MessageSpec}`` for the root and deps."""
-    return {
-        name: parse_definition(text, name) for name, text in split_schema(schema_name, schema_text).items()
-    }
+    return {name: parse_definition(text, name) for name, text in split_schema(schema_name, schema_text).items()}
 
 
 def type_closure(root: str, specs: dict[str, MessageSpec]) -> Sequence[str]:

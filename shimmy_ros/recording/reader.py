@@ -278,8 +278,7 @@ class Recording:
         for data, s in zip(raw.data, raw.schemas, strict=True):
             if s is not None and s is not schema and (s.name, s.data) != (schema.name, schema.data):
                 raise BagReadError(
-                    f"{topic}: recorded with different definitions of {schema.name}; "
-                    f"read the files separately"
+                    f"{topic}: recorded with different definitions of {schema.name}; read the files separately"
                 )
             decoded.append(decoders.decoder(schema)(data))
         out = flattener.columns(decoded)
@@ -386,9 +385,7 @@ class _Flattener:
             if f.is_primitive:
                 string = f.base_type in ("string", "wstring")
                 if f.array is None:
-                    self.cols.append(
-                        _Column(name, getter, "string" if string else "scalar", DTYPES.get(f.base_type))
-                    )
+                    self.cols.append(_Column(name, getter, "string" if string else "scalar", DTYPES.get(f.base_type)))
                 elif string:
                     self.cols.append(_Column(name, getter, "objects"))
                 elif f.array == "fixed":

@@ -165,9 +165,7 @@ def scan(path: PathLike, on_message: MessageCallback | None = None) -> ScanRepor
             if stream.short:
                 rep.stop_reason = f"torn record at offset {last_end}"
         except (EndOfFile, RecordLengthLimitExceeded, struct.error) as err:
-            rep.stop_reason = (
-                f"torn record at offset {last_end}: the file ends inside it ({type(err).__name__})"
-            )
+            rep.stop_reason = f"torn record at offset {last_end}: the file ends inside it ({type(err).__name__})"
         except (McapError, ValueError, MemoryError) as err:
             rep.stop_reason = f"unreadable record at offset {last_end} ({type(err).__name__}: {err})"
         rep.good_end = last_end
@@ -250,11 +248,7 @@ class RecoveryReport:
 
 
 def default_output(src: Path) -> Path:
-    return (
-        src.with_name(src.stem + ".recovered" + src.suffix)
-        if src.suffix
-        else src.with_name(src.name + ".recovered")
-    )
+    return src.with_name(src.stem + ".recovered" + src.suffix) if src.suffix else src.with_name(src.name + ".recovered")
 
 
 def recover_file(
@@ -303,9 +297,7 @@ def recover_file(
                 sid = 0
                 if schema is not None:
                     if schema.id not in schema_map:
-                        schema_map[schema.id] = writer.register_schema(
-                            schema.name, schema.encoding, schema.data
-                        )
+                        schema_map[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
                     sid = schema_map[schema.id]
                 channel_map[channel.id] = writer.register_channel(
                     channel.topic, channel.message_encoding, sid, dict(channel.metadata)
@@ -329,9 +321,7 @@ def recover_file(
                 sid = 0
                 if schema is not None:
                     if schema.id not in schema_map:
-                        schema_map[schema.id] = writer.register_schema(
-                            schema.name, schema.encoding, schema.data
-                        )
+                        schema_map[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
                     sid = schema_map[schema.id]
                 channel_map[channel.id] = writer.register_channel(
                     channel.topic, channel.message_encoding, sid, dict(channel.metadata)
@@ -442,9 +432,7 @@ def rebuild_metadata(bag_dir: PathLike, files: Sequence[Path] | None = None) -> 
                 topics[name] = t
     return write_metadata(
         bag_dir,
-        build_metadata(
-            topics.values(), infos, ros_distro=ros_distro, custom_data=custom, relative_to=bag_dir
-        ),
+        build_metadata(topics.values(), infos, ros_distro=ros_distro, custom_data=custom, relative_to=bag_dir),
     )
 
 
@@ -462,9 +450,7 @@ class BagRecoveryReport:
         return "\n".join(lines)
 
 
-def recover_bag(
-    bag_dir: PathLike, *, keep_original: bool = True, compression: str = "none"
-) -> BagRecoveryReport:
+def recover_bag(bag_dir: PathLike, *, keep_original: bool = True, compression: str = "none") -> BagRecoveryReport:
     """Recover every incomplete file of a bag directory in place (the damaged original is kept as
     ``<name>.incomplete`` unless ``keep_original=False``) and rewrite ``metadata.yaml``."""
     bag_dir = Path(bag_dir)

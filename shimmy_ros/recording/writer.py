@@ -138,9 +138,7 @@ def qos_profiles_yaml(profiles: Sequence[QosProfile]) -> str:
     """The ``offered_qos_profiles`` channel metadata string: a YAML list, int form ("" if none)."""
     if not profiles:
         return ""
-    return yaml.safe_dump(
-        [p.to_dict(names=False) for p in profiles], sort_keys=False, default_flow_style=False
-    ).strip()
+    return yaml.safe_dump([p.to_dict(names=False) for p in profiles], sort_keys=False, default_flow_style=False).strip()
 
 
 def parse_qos_profiles(text: str | list[Any] | None) -> list[QosProfile]:
@@ -412,18 +410,19 @@ class BagWriter:
         schema: str | None = None,
     ) -> TopicInfo:
         """Declare a topic (idempotent for the same type). ``schema`` defaults to the ``ros2msg``
-        text built from the installed ``.msg`` files; raises :class:`MessageDefinitionNotFound`
-        (a :class:`RecordingError`) if there is none."""
+        text built from the installed ``.msg`` files (raises :class:`MessageDefinitionNotFound`,
+        a :class:`RecordingError`, if there is none); ``type_hash`` to the ``RIHS01_`` hash of
+        the installed type description (``""`` if none)."""
         self._check_open()
         full = full_type_name(type_name)
         if name in self._topics:
             topic = self._topics[name]
             if topic.type != full:
-                raise BagWriterError(
-                    f"topic {name} already recorded as {topic.type}, cannot add it as {full}"
-                )
+                raise BagWriterError(f"topic {name} already recorded as {topic.type}, cannot add it as {full}")
             return topic
         text = schema if schema is not None else self.definitions.schema(full)
+        if not type_hash and schema is None:
+            type_hash = self.definitions.type_hash(full)
         topic = TopicInfo(name, full, text, tuple(offered_qos), type_hash or "")
         self._topics[name] = topic
         self._register(topic)
@@ -443,8 +442,7 @@ class BagWriter:
         publish_time = log_time if publish_time is None else int(publish_time)
         if not (0 <= log_time < 2**64 and 0 <= publish_time < 2**64):
             raise BagWriterError(
-                f"{topic}: times must be 0 <= t < 2**64 ns, "
-                f"got log_time={log_time}, publish_time={publish_time}"
+                f"{topic}: times must be 0 <= t < 2**64 ns, got log_time={log_time}, publish_time={publish_time}"
             )
         current = self._files[-1]
         if current.message_count and self._should_split(current, log_time):
@@ -549,9 +547,7 @@ class BagWriter:
         assert self._writer is not None
         sid = self._schema_ids.get(topic.type)
         if sid is None:
-            sid = self._writer.register_schema(
-                name=topic.type, encoding="ros2msg", data=topic.schema.encode("utf-8")
-            )
+            sid = self._writer.register_schema(name=topic.type, encoding="ros2msg", data=topic.schema.encode("utf-8"))
             self._schema_ids[topic.type] = sid
         self._channel_ids[topic.name] = self._writer.register_channel(
             topic=topic.name,

@@ -1,0 +1,187 @@
+"""Sustained recording rate of the recorder node with zero loss.
+
+For each target rate a fresh recorder process records ``/bench`` while a publisher process sends
+WheelStates (reliable, keep-last 1000) for ``--duration`` seconds, paced, then waits until every
+message is acknowledged. After the recorder has drained it is stopped with SIGINT and its own
+count of received and written messages is compared with the publisher's count.
+
+    scripts/ros-python benchmarks/bench_recorder.py                    # 2k, 5k, 8k msg/s, 5 s each
+    scripts/ros-python benchmarks/bench_recorder.py --rates 1000 10000 --duration 10
+
+Prints one line per rate and the highest rate recorded with zero loss (target: >= 5000 msg/s).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TOPIC = "/bench"
+
+
+def publish(rate: float, duration: float, wait: float) -> int:
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from shimmy_msgs.msg import WheelStates
+
+    rclpy.init()
+    node = rclpy.create_node("bench_publisher")
+    qos = QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1000,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+    pub = node.create_publisher(WheelStates, TOPIC, qos)
+    deadline = time.monotonic() + wait
+    while pub.get_subscription_count() == 0:
+        if time.monotonic() > deadline:
+            print("no subscriber", flush=True)
+            return 3
+        time.sleep(0.02)
+    time.sleep(0.5)
+    count = int(rate * duration)
+    msg = WheelStates()
+    sent = 0
+    t0 = time.perf_counter()
+    while sent < count:
+        due = min(count, int((time.perf_counter() - t0) * rate) + 1)
+        while sent < due:
+            msg.header.stamp.sec = sent
+            msg.steer_angle[0] = float(sent)
+            pub.publish(msg)
+            sent += 1
+        ahead = sent / rate - (time.perf_counter() - t0)
+        if ahead > 0:
+            time.sleep(ahead)
+    elapsed = time.perf_counter() - t0
+    acked = pub.wait_for_all_acked(Duration(seconds=20))
+    print(f"published {sent} in {elapsed:.3f} s acked={acked}", flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+def cpu_seconds(pid: int) -> float:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
+def run_rate(rate: float, duration: float, out: Path, env: dict[str, str]) -> dict[str, float]:
+    rec_log = out / f"recorder_{int(rate)}.log"
+    with open(rec_log, "wb") as log:
+        rec = subprocess.Popen(
+            [sys.executable, "-m", "shimmy_ros.nodes.recorder", "-o", str(out / f"bag_{int(rate)}"), "--topics", TOPIC],
+            cwd=ROOT,
+            env=env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+        )
+        try:
+            pub = subprocess.run(
+                [sys.executable, __file__, "--publish", "--rate", str(rate), "--duration", str(duration)],
+                cwd=ROOT,
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=duration * 4 + 60,
+            )
+            cpu_end = cpu_seconds(rec.pid)
+            time.sleep(1.5)  # let the recorder take what is acknowledged
+        finally:
+            rec.send_signal(signal.SIGINT)
+            try:
+                rec.wait(30)
+            except subprocess.TimeoutExpired:
+                rec.kill()
+                rec.wait()
+    m = re.search(r"published (\d+) in ([\d.]+) s acked=(\w+)", pub.stdout)
+    if not m:
+        raise RuntimeError(f"publisher failed:\n{pub.stdout}\n{pub.stderr}")
+    text = rec_log.read_text(errors="replace")
+    r = re.search(rf"\]: {re.escape(TOPIC)}: received (\d+), written (\d+)", text)
+    if not r:
+        raise RuntimeError(f"recorder printed no count:\n{text}")
+    published, elapsed = int(m.group(1)), float(m.group(2))
+    return {
+        "rate": rate,
+        "published": published,
+        "pub_rate": published / elapsed,
+        "received": int(r.group(1)),
+        "written": int(r.group(2)),
+        "acked": m.group(3) == "True",
+        "recorder_cpu": cpu_end,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--rates", type=float, nargs="+", default=[2000, 5000, 8000], help="msg/s to try")
+    p.add_argument("--duration", type=float, default=5.0, help="seconds of publishing per rate")
+    p.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "57")))
+    p.add_argument("--keep", metavar="DIR", help="keep bags and logs in DIR (default: a temporary folder)")
+    p.add_argument("--publish", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--rate", type=float, default=1000.0, help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.publish:
+        return publish(args.rate, args.duration, wait=30.0)
+
+    env = dict(
+        os.environ, ROS_DOMAIN_ID=str(args.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1"
+    )
+    tmp = None if args.keep else tempfile.TemporaryDirectory(prefix="bench_recorder_")
+    out = Path(args.keep) if args.keep else Path(tmp.name)  # type: ignore[union-attr]
+    out.mkdir(parents=True, exist_ok=True)
+    print(
+        f"recorder benchmark: WheelStates on {TOPIC}, {args.duration:g} s per rate, domain {args.domain_id}, "
+        f"{os.cpu_count()} CPUs"
+    )
+    print(
+        f"{'target':>8} {'sent/s':>8} {'published':>10} {'received':>9} {'written':>8} {'lost':>6} "
+        f"{'rec. CPU':>9}  result   (rec. CPU: recorder process total, start-up included)"
+    )
+    best = 0.0
+    results: list[tuple[float, bool]] = []
+    try:
+        for rate in sorted(args.rates):
+            res = run_rate(rate, args.duration, out, env)
+            lost = res["published"] - res["written"]
+            ok = lost == 0 and res["received"] == res["written"] and res["acked"]
+            print(
+                f"{rate:8.0f} {res['pub_rate']:8.0f} {res['published']:10d} {res['received']:9d} "
+                f"{res['written']:8d} {lost:6d} {res['recorder_cpu']:8.1f}s  {'zero loss' if ok else 'LOSS'}",
+                flush=True,
+            )
+            results.append((res["pub_rate"], ok))
+            if ok:
+                best = max(best, res["pub_rate"])
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    sustained = 0.0
+    for sent_rate, ok in results:  # ascending: the highest rate with no loss at it or below it
+        if not ok:
+            break
+        sustained = sent_rate
+    print(
+        f"highest zero-loss rate: {best:.0f} msg/s; zero loss at every rate up to {sustained:.0f} msg/s "
+        f"(target >= 5000 msg/s: {'met' if sustained >= 5000 else 'NOT met'})"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,583 @@
+"""chassis_sim: the full-vehicle shimmy simulation as a ROS 2 node (thin layer over the core).
+
+The node owns the simulation time. It integrates the full vehicle with NES
+(:class:`~shimmy_ros.core.integrate.VehicleStepper`, fixed-step RK4 at ``simulation.dt``) in
+cycles of one publish period (``round(1 / (publish_rate · dt))`` steps), publishes the state
+stamped with the simulation time, and ``/clock``:
+
+* ``mode: realtime`` — cycles follow a monotonic-clock deadline schedule ``t0 + k·period`` (no
+  drift); between cycles the executor serves subscriptions, services and parameters until the
+  next deadline. A cycle later than its deadline by more than one period is an *overrun*; when
+  the node falls more than 0.25 s behind, the schedule is re-anchored (a *resync*), i.e. the
+  simulation runs slower than real time instead of bursting.
+* ``mode: fast`` — no timers: the loop advances, publishes and runs every ready callback every
+  2 ms of wall time, as fast as possible or capped at ``max_real_time_factor``.
+
+Steering command (``/steering/command``) policy, see :class:`~shimmy_ros.core.steering.CommandGate`:
+non-finite or ``|δ| > steer_limit`` commands are refused, counted, logged and reported on
+``/diagnostics``; a command older than ``command_timeout`` (simulation seconds since reception)
+is *stale* and the reference ramps to 0 at ``stale_ramp_rate``. Services: ``~/reset`` puts the
+state back to the initial state (simulation time continues, steering command and counters are
+kept); ``~/kick`` adds to one wheel's steer angle and rate (the NES mass moves with the wheel frame,
+so the NES stroke is unchanged). Numerical failure (non-finite or ``|θ| > divergence_limit``) is
+never published: the node logs it, reports it on ``/diagnostics`` (ERROR) and restarts from the
+initial state at the same simulation time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from rclpy.context import Context
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.executors import Executor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from shimmy_msgs.msg import BodyState, NesStates, SteeringCommand, WheelStates
+from shimmy_msgs.srv import Kick
+from std_srvs.srv import Trigger
+
+from shimmy_ros.core.errors import ConfigError
+from shimmy_ros.core.integrate import StepStatus, VehicleStepper
+from shimmy_ros.core.model import P_DREF4, P_NESON4, P_U, WHEEL_OFFSET, fvm_initial, fvm_outputs, fvm_params
+from shimmy_ros.core.params import SCHEMA, SPEC, WHEELS, Config, ParamSpec, default_config
+from shimmy_ros.core.steering import CommandGate
+from shimmy_ros.nodes import convert
+from shimmy_ros.nodes.ros_params import (
+    NodeParameters,
+    StopFlag,
+    node_spec,
+    overrides_from_args,
+    parameter_table,
+    run_node,
+    spin_ready,
+)
+
+NODE_NAME = "chassis_sim"
+MODES = ("realtime", "fast")
+
+NODE_SPECS: tuple[ParamSpec, ...] = (
+    node_spec("mode", "realtime", "", "'realtime': paced to the wall clock; 'fast': as fast as possible "
+              "(or up to max_real_time_factor)", kind="choice", choices=MODES, runtime=False),
+    node_spec("publish_rate", 200.0, "Hz", "rate (simulation time) of every state topic; rounded to a whole "
+              "number of integration steps", 0.0, 2000.0, lo_open=True),
+    node_spec("clock_rate", 200.0, "Hz", "rate (simulation time) of /clock, at most publish_rate", 0.0, 2000.0,
+              lo_open=True),
+    node_spec("max_real_time_factor", 0.0, "", "fast mode: cap on simulated/wall time (0: no cap)", 0.0, 1e6),
+    node_spec("command_timeout", 0.5, "s", "a steering command older than this (simulation time since "
+              "reception) is stale: the reference ramps to 0", 0.0, 1e4, lo_open=True),
+    node_spec("steer_limit", 0.35, "rad", "steering commands with |delta_ref| above this are refused", 0.0, 1.0,
+              lo_open=True),
+    node_spec("stale_ramp_rate", 0.2, "rad/s", "rate at which a stale reference ramps to 0", 0.0, 100.0,
+              lo_open=True),
+    node_spec("diagnostics_period", 1.0, "s", "wall-clock period of /diagnostics", 0.0, 60.0, lo_open=True),
+    node_spec("duration", 0.0, "s", "stop after this much simulation time (0: run until stopped)", 0.0, 1e7,
+              runtime=False),
+    node_spec("wait_for_subscribers", 0, "", "before the first step, wait until this many nodes subscribe to the "
+              "state topics (all matched), e.g. 3 for estimator, steer_by_wire and recorder", 0, 100, kind="int",
+              runtime=False),
+    node_spec("wait_timeout", 10.0, "s", "longest wait for wait_for_subscribers (wall clock); then start anyway",
+              0.0, 3600.0, runtime=False),
+    node_spec("world_frame", "world", "", "frame_id of the pose (and of body_state)", kind="str",
+              runtime=False),
+    node_spec("body_frame", "base_link", "", "frame_id of the body-frame twist and of the wheel/NES states",
+              kind="str", runtime=False),
+)
+ALL_SPECS = SCHEMA + NODE_SPECS
+
+# Sensor-like state: reliable, keep-last 10, volatile (the recorder subscribes reliable).
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = STATE_QOS
+# /clock: reliable publisher (matches rclpy's best-effort clock subscription and reliable recorders).
+CLOCK_QOS = STATE_QOS
+
+TOPICS = (
+    ("/chassis/wheel_states", "shimmy_msgs/msg/WheelStates", "publish_rate"),
+    ("/chassis/nes_states", "shimmy_msgs/msg/NesStates", "publish_rate"),
+    ("/chassis/body_state", "shimmy_msgs/msg/BodyState", "publish_rate"),
+    ("/chassis/pose", "geometry_msgs/msg/PoseStamped", "publish_rate"),
+    ("/chassis/twist", "geometry_msgs/msg/TwistStamped", "publish_rate"),
+    ("/clock", "rosgraph_msgs/msg/Clock", "clock_rate"),
+    ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "1/diagnostics_period (wall clock)"),
+)
+MAX_LAG = 0.25  # s behind schedule before a real-time resync
+FAST_SPIN_PERIOD = 2e-3  # s of wall time between executor passes in fast mode
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Node-level settings (everything that is not a model key)."""
+
+    mode: str
+    publish_rate: float
+    clock_rate: float
+    max_real_time_factor: float
+    command_timeout: float
+    steer_limit: float
+    stale_ramp_rate: float
+    diagnostics_period: float
+    duration: float
+    wait_for_subscribers: int
+    wait_timeout: float
+    world_frame: str
+    body_frame: str
+    steps_per_publish: int
+    steps_per_clock: int
+
+
+def build(values: Mapping[str, Any]) -> tuple[Config, SimSettings]:
+    """Validate a complete parameter set through the core; raises ConfigError (no side effects)."""
+    cfg = default_config().replace(**{k: v for k, v in values.items() if k in SPEC})
+    dt = cfg.simulation.dt
+    node = {s.key: values[s.key] for s in NODE_SPECS}
+    for key in ("publish_rate", "clock_rate"):
+        if node[key] * dt > 1.0 + 1e-9:
+            raise ConfigError(f"{key} = {node[key]!r} Hz is above 1/simulation.dt = {1.0 / dt:g} Hz: "
+                              f"allowed (0, {1.0 / dt:g}] Hz")
+    spp = max(1, round(1.0 / (node["publish_rate"] * dt)))
+    spc = max(spp, round(1.0 / (node["clock_rate"] * dt)))
+    return cfg, SimSettings(steps_per_publish=spp, steps_per_clock=spc, **node)
+
+
+class ChassisSim(Node):
+    def __init__(self, overrides: Sequence[Parameter] = (), context: Context | None = None) -> None:
+        super().__init__(NODE_NAME, parameter_overrides=list(overrides), context=context)
+        self.params = NodeParameters(self, ALL_SPECS, build, self._on_change)
+        self.cfg, self.st = self.params.declare()
+        cfg, st = self.cfg, self.st
+        self.stepper = VehicleStepper(fvm_initial(cfg), fvm_params(cfg), cfg.simulation.dt,
+                                      cfg.simulation.divergence_limit)
+        self.gate = CommandGate(st.steer_limit, st.command_timeout, st.stale_ramp_rate)
+        self._fy = np.zeros(4)
+        self._fnes = np.zeros(4)
+        self._warm_up()
+
+        # The hot publishers get no QoS-event handlers: each one would add two entities to every
+        # executor wait set (the dominant cost of a spin in fast mode). Their QoS (reliable,
+        # volatile, keep-last) is compatible with every subscriber QoS except transient-local.
+        quiet = PublisherEventCallbacks(use_default_callbacks=False)
+        self.pub_wheels = self.create_publisher(WheelStates, "/chassis/wheel_states", STATE_QOS,
+                                                event_callbacks=quiet)
+        self.pub_nes = self.create_publisher(NesStates, "/chassis/nes_states", STATE_QOS, event_callbacks=quiet)
+        self.pub_body = self.create_publisher(BodyState, "/chassis/body_state", STATE_QOS, event_callbacks=quiet)
+        self.pub_pose = self.create_publisher(PoseStamped, "/chassis/pose", STATE_QOS, event_callbacks=quiet)
+        self.pub_twist = self.create_publisher(TwistStamped, "/chassis/twist", STATE_QOS, event_callbacks=quiet)
+        self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS, event_callbacks=quiet)
+        self._state_pubs = (self.pub_wheels, self.pub_nes, self.pub_body, self.pub_pose, self.pub_twist)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
+        self.create_subscription(SteeringCommand, "/steering/command", self._on_command, COMMAND_QOS)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_service(Kick, "~/kick", self._on_kick)
+
+        self.msg_wheels = WheelStates()
+        self.msg_nes = NesStates()
+        self.msg_body = BodyState()
+        self.msg_pose = PoseStamped()
+        self.msg_twist = TwistStamped()
+        self.msg_clock = Clock()
+        self._set_frames()
+
+        # statistics
+        self.cycles = 0
+        self.recoveries = 0
+        self.last_failure = ""
+        self.resets = 0
+        self.kicks = 0
+        self.overruns = 0
+        self.resyncs = 0
+        self._period_recoveries = 0
+        self._period_overruns = 0
+        self._period_refused = 0
+        self._pub_times: deque[float] = deque(maxlen=4096)
+        self._diag_wall = time.monotonic()
+        self._diag_sim = 0.0
+        self._next_diag = self._diag_wall + st.diagnostics_period
+        self._reschedule = True
+        self._last_stale = False
+        self.done = False
+        self.get_logger().info(self._summary())
+
+    # -- helpers -------------------------------------------------------------------------------
+    def _warm_up(self) -> None:
+        """Load the compiled kernels (numba cache) before the first timed cycle."""
+        t0 = time.perf_counter()
+        probe = VehicleStepper(self.stepper.x, self.stepper.p, self.stepper.dt, self.stepper.limit)
+        probe.advance_steps(1)
+        fvm_outputs(probe.x, probe.p, self._fy, self._fnes)
+        self.get_logger().debug(f"kernels ready in {time.perf_counter() - t0:.2f} s")
+
+    def _set_frames(self) -> None:
+        for m in (self.msg_wheels, self.msg_nes, self.msg_twist):
+            m.header.frame_id = self.st.body_frame
+        self.msg_body.header.frame_id = self.st.world_frame
+        self.msg_pose.header.frame_id = self.st.world_frame
+
+    def _summary(self) -> str:
+        cfg, st = self.cfg, self.st
+        nes = " ".join(f"{w}:{'on' if e else 'off'}" for w, e in zip(WHEELS, self.nes_enabled(), strict=True))
+        rate = 1.0 / (st.steps_per_publish * cfg.simulation.dt)
+        cap = f", cap {st.max_real_time_factor:g}x" if st.mode == "fast" and st.max_real_time_factor else ""
+        return (f"ready: mode {st.mode}{cap}, u = {self.stepper.p[P_U]:g} m/s, dt = {cfg.simulation.dt * 1e3:g} ms, "
+                f"state topics at {rate:g} Hz ({st.steps_per_publish} steps), /clock at "
+                f"{1.0 / (st.steps_per_clock * cfg.simulation.dt):g} Hz, NES {nes}, "
+                f"initial steer angle {list(cfg.simulation.initial_steer_angle)} rad"
+                + (f", duration {st.duration:g} s" if st.duration else ""))
+
+    def nes_enabled(self) -> list[bool]:
+        return [bool(self.stepper.p[P_NESON4 + i] > 0.5) for i in range(4)]
+
+    @property
+    def sim_time(self) -> float:
+        return self.stepper.time
+
+    # -- parameters ----------------------------------------------------------------------------
+    def _on_change(self, changed: dict[str, Any], built: tuple[Config, SimSettings]) -> None:
+        cfg, st = built
+        if any(k in SPEC for k in changed):
+            s = self.stepper
+            old_on = s.p[P_NESON4:P_NESON4 + 4].copy()
+            p_new = fvm_params(cfg, delta_ref=s.p[P_DREF4:P_DREF4 + 4].copy())
+            p_new[P_NESON4:P_NESON4 + 4] = old_on
+            s.p[:] = p_new
+            for i, on in enumerate(cfg.nes.enabled):
+                if (old_on[i] > 0.5) != on:
+                    s.set_nes_enabled(i, on)
+        self.gate.steer_limit = st.steer_limit
+        self.gate.timeout = st.command_timeout
+        self.gate.ramp_rate = st.stale_ramp_rate
+        if abs(self.gate.current).max(initial=0.0) > st.steer_limit:
+            self.gate.current = np.clip(self.gate.current, -st.steer_limit, st.steer_limit)
+        if st.steps_per_publish != self.st.steps_per_publish or st.max_real_time_factor != \
+                self.st.max_real_time_factor:
+            self._reschedule = True
+        self.cfg, self.st = cfg, st
+
+    # -- subscriptions and services -----------------------------------------------------------
+    def _on_command(self, msg: SteeringCommand) -> None:
+        reason = self.gate.offer(self.sim_time, msg.steer_reference)
+        if reason is not None:
+            self._period_refused += 1
+            self.get_logger().warning(f"steering command refused ({self.gate.refused} so far): {reason}",
+                                      throttle_duration_sec=1.0)
+            return
+        if self._last_stale:
+            self._last_stale = False
+            self.get_logger().info(f"steering command fresh again at t = {self.sim_time:.3f} s")
+
+    def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        self._reset_state()
+        self.resets += 1
+        resp.success = True
+        resp.message = (f"state reset to the initial state at t = {self.sim_time:.4f} s "
+                        "(simulation time continues)")
+        self.get_logger().info(resp.message)
+        return resp
+
+    def _reset_state(self) -> None:
+        self.stepper.x[:] = fvm_initial(self.cfg)
+        self.stepper.status = StepStatus.OK
+
+    def _on_kick(self, req: Kick.Request, resp: Kick.Response) -> Kick.Response:
+        w = int(req.wheel)
+        da, dr = float(req.d_steer_angle), float(req.d_steer_rate)
+        resp.success = False
+        if not 0 <= w < 4:
+            resp.message = f"wheel = {w} is not a wheel index: allowed 0..3 (FL, FR, RL, RR)"
+        elif not (math.isfinite(da) and math.isfinite(dr)):
+            resp.message = f"d_steer_angle = {da!r}, d_steer_rate = {dr!r}: both must be finite"
+        else:
+            k = WHEEL_OFFSET + 5 * w
+            x = self.stepper.x
+            limit = self.cfg.simulation.divergence_limit
+            if abs(x[k] + da) > limit:
+                resp.message = (f"d_steer_angle = {da!r} rad would put {WHEELS[w]} at {x[k] + da:g} rad: allowed "
+                                f"|steer angle| <= simulation.divergence_limit = {limit:g} rad")
+            else:
+                l = self.cfg.nes.l
+                x[k] += da
+                x[k + 1] += dr
+                x[k + 3] += l * da  # the NES mass moves with the wheel frame: stroke unchanged
+                x[k + 4] += l * dr
+                self.kicks += 1
+                resp.success = True
+                resp.message = (f"kicked {WHEELS[w]} at t = {self.sim_time:.4f} s: steer angle {da:+g} rad, "
+                                f"steer rate {dr:+g} rad/s")
+        if resp.success:
+            self.get_logger().info(resp.message)
+        else:
+            self.get_logger().warning("kick refused: " + resp.message)
+        return resp
+
+    # -- simulation ----------------------------------------------------------------------------
+    def _recover(self, status: StepStatus, where: str) -> None:
+        self.recoveries += 1
+        self._period_recoveries += 1
+        self.last_failure = (f"{status.name} {where} at t = {self.sim_time:.4f} s "
+                             f"(u = {self.stepper.p[P_U]:g} m/s); restarted from the initial state")
+        self.get_logger().error(f"numerical failure: {self.last_failure}")
+        self._reset_state()
+
+    def _advance(self, n: int) -> None:
+        s = self.stepper
+        for _attempt in range(2):
+            before = s.steps
+            status = s.advance_steps(n)
+            if status == StepStatus.OK:
+                return
+            n -= s.steps - before
+            self._recover(status, "in the integrator")
+        s.steps += n  # failed twice from the initial state: skip the rest of the cycle
+
+    def cycle(self) -> None:
+        """One publish period: apply the steering reference, integrate, publish."""
+        s = self.stepper
+        t = s.time
+        ref = self.gate.update(t)
+        if self.gate.stale and not self._last_stale:
+            self._last_stale = True
+            self.get_logger().warning(
+                f"steering command stale at t = {t:.3f} s (none valid for {self.gate.timeout:g} s): "
+                f"reference ramps to 0 at {self.gate.ramp_rate:g} rad/s")
+        s.p[P_DREF4:P_DREF4 + 4] = ref
+        self._advance(self.st.steps_per_publish)
+        self.cycles += 1
+        self._publish()
+        if self.st.duration and s.time >= self.st.duration - 1e-12:
+            self.done = True
+
+    def _publish(self) -> None:
+        s = self.stepper
+        x, p, t = s.x, s.p, s.time
+        fvm_outputs(x, p, self._fy, self._fnes)
+        if not (np.isfinite(self._fy).all() and np.isfinite(self._fnes).all()):
+            self._recover(StepStatus.NONFINITE, "in the outputs")
+            fvm_outputs(x, p, self._fy, self._fnes)
+        u = float(p[P_U])
+        stamp = convert.seconds_to_stamp(t)
+        self.pub_wheels.publish(convert.fill_wheel_states(self.msg_wheels, stamp, x, self._fy,
+                                                          p[P_DREF4:P_DREF4 + 4]))
+        self._pub_times.append(time.monotonic())
+        self.pub_nes.publish(convert.fill_nes_states(self.msg_nes, stamp, x, self.cfg.nes.l, self._fnes,
+                                                     self.nes_enabled()))
+        self.pub_body.publish(convert.fill_body_state(self.msg_body, stamp, x, u))
+        self.pub_pose.publish(convert.fill_pose(self.msg_pose, stamp, x))
+        self.pub_twist.publish(convert.fill_twist(self.msg_twist, stamp, x, u))
+        if s.steps % self.st.steps_per_clock < self.st.steps_per_publish:
+            self.msg_clock.clock = stamp
+            self.pub_clock.publish(self.msg_clock)
+
+    # -- diagnostics ---------------------------------------------------------------------------
+    def jitter(self) -> tuple[float, float, int]:
+        """(mean period, p99 |period − nominal|) [s] of the wheel-state publish times kept."""
+        ts = np.fromiter(self._pub_times, float, len(self._pub_times))
+        if ts.size < 3:
+            return 0.0, 0.0, 0
+        d = np.diff(ts)
+        nominal = self.st.steps_per_publish * self.cfg.simulation.dt
+        return float(d.mean()), float(np.percentile(np.abs(d - nominal), 99)), int(d.size)
+
+    def publish_diagnostics(self, now: float) -> None:
+        wall = now - self._diag_wall
+        rtf = (self.sim_time - self._diag_sim) / wall if wall > 0 else 0.0
+        st, g = self.st, self.gate
+        t = self.sim_time
+        integ_level = "ERROR" if self._period_recoveries else "OK"
+        integ_msg = (f"recovered from a numerical failure: {self.last_failure}" if self._period_recoveries
+                     else "integrating")
+        timing: dict[str, Any] = {"mode": st.mode, "real_time_factor": rtf, "cycles": self.cycles,
+                                  "publish_rate": 1.0 / (st.steps_per_publish * self.cfg.simulation.dt),
+                                  "overruns": self.overruns, "resyncs": self.resyncs}
+        timing_level, timing_msg = "OK", f"real-time factor {rtf:.3g}"
+        if st.mode == "realtime":
+            mean, p99, n = self.jitter()
+            timing.update(publish_period_mean_ms=mean * 1e3, publish_jitter_p99_ms=p99 * 1e3, jitter_samples=n)
+            if self._period_overruns:
+                timing_level, timing_msg = "WARN", f"{self._period_overruns} overruns in the last period"
+            self._pub_times.clear()
+        if g.stale:
+            cmd_level, cmd_msg = "WARN", f"stale: no valid command for {g.age(t):.3g} s, reference ramps to 0"
+        elif self._period_refused:
+            cmd_level, cmd_msg = "WARN", f"{self._period_refused} commands refused: {g.last_refusal}"
+        elif not g.has_command:
+            cmd_level, cmd_msg = "OK", "no command received yet (reference 0)"
+        else:
+            cmd_level, cmd_msg = "OK", "fresh"
+        arr = DiagnosticArray()
+        convert.seconds_to_stamp(t, arr.header.stamp)
+        arr.status = [
+            convert.diagnostic_status(f"{NODE_NAME}: integrator", integ_level, integ_msg, {
+                "sim_time": t, "steps": self.stepper.steps, "status": self.stepper.status.name,
+                "recoveries": self.recoveries, "last_failure": self.last_failure or "none",
+                "resets": self.resets, "kicks": self.kicks, "speed": float(self.stepper.p[P_U]),
+                "nes_enabled": self.nes_enabled(), "parameter_refusals": self.params.refusals,
+                "last_parameter_refusal": self.params.last_refusal or "none"}),
+            convert.diagnostic_status(f"{NODE_NAME}: timing", timing_level, timing_msg, timing),
+            convert.diagnostic_status(f"{NODE_NAME}: steering command", cmd_level, cmd_msg, {
+                "received": g.received, "accepted": g.accepted, "refused": g.refused,
+                "refused_nonfinite": g.refused_nonfinite, "refused_out_of_range": g.refused_range,
+                "last_refusal": g.last_refusal or "none", "stale": g.stale, "stale_events": g.stale_events,
+                "age": g.age(t), "command_timeout": g.timeout, "steer_limit": g.steer_limit,
+                "reference": list(g.current)}),
+        ]
+        self.pub_diag.publish(arr)
+        self._diag_wall, self._diag_sim = now, t
+        self._period_recoveries = self._period_overruns = self._period_refused = 0
+        self._next_diag = now + st.diagnostics_period
+
+    # -- main loops ----------------------------------------------------------------------------
+    def subscriber_nodes(self) -> tuple[set[str], bool]:
+        """Nodes subscribed to any state topic (graph), and whether every one of those
+        subscriptions is matched by our publisher already."""
+        nodes: set[str] = set()
+        matched = True
+        for pub in self._state_pubs:
+            infos = self.get_subscriptions_info_by_topic(pub.topic_name)
+            nodes.update(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
+            matched = matched and pub.get_subscription_count() >= len(infos)
+        return nodes, matched
+
+    def wait_for_subscribers(self, executor: Executor, stop: StopFlag) -> None:
+        n = self.st.wait_for_subscribers
+        if n <= 0:
+            return
+        self.get_logger().info(f"waiting for {n} subscriber nodes on the state topics "
+                               f"(at most {self.st.wait_timeout:g} s)")
+        deadline = time.monotonic() + self.st.wait_timeout
+        while not stop and rclpy.ok():
+            nodes, matched = self.subscriber_nodes()
+            if len(nodes) >= n and matched:
+                self.get_logger().info(f"subscribers: {', '.join(sorted(nodes))}")
+                break
+            if time.monotonic() > deadline:
+                self.get_logger().warning(
+                    f"only {len(nodes)} of {n} subscriber nodes ({', '.join(sorted(nodes)) or 'none'}) after "
+                    f"{self.st.wait_timeout:g} s: starting anyway")
+                break
+            executor.spin_once(timeout_sec=0.05)
+
+    def run(self, executor: Executor, stop: StopFlag) -> int:
+        self.wait_for_subscribers(executor, stop)
+        self._publish()  # the initial state at t = 0
+        loop = self._run_fast if self.st.mode == "fast" else self._run_realtime
+        wall0, sim0 = time.monotonic(), self.sim_time
+        loop(executor, stop)
+        wall = time.monotonic() - wall0
+        rtf = (self.sim_time - sim0) / wall if wall > 0 else 0.0
+        self.get_logger().info(
+            f"{'duration reached' if self.done else 'stopping'}: t = {self.sim_time:.4f} s after {self.cycles} "
+            f"cycles in {wall:.3f} s wall (real-time factor {rtf:.4g}), {self.overruns} overruns, "
+            f"{self.recoveries} recoveries, {self.gate.refused} refused commands")
+        self.publish_diagnostics(time.monotonic())
+        return 0
+
+    def _run_fast(self, executor: Executor, stop: StopFlag) -> None:
+        next_spin = 0.0
+        wall0, sim0 = time.monotonic(), self.sim_time
+        while not stop and not self.done and rclpy.ok():
+            if self._reschedule:
+                wall0, sim0 = time.monotonic(), self.sim_time
+                self._reschedule = False
+            self.cycle()
+            now = time.monotonic()
+            cap = self.st.max_real_time_factor
+            if cap > 0.0:
+                target = wall0 + (self.sim_time - sim0) / cap
+                while now < target and not stop:
+                    executor.spin_once(timeout_sec=target - now)
+                    now = time.monotonic()
+                next_spin = now + FAST_SPIN_PERIOD
+            elif now >= next_spin:
+                spin_ready(executor)
+                next_spin = now + FAST_SPIN_PERIOD
+            if now >= self._next_diag:
+                self.publish_diagnostics(now)
+
+    def _run_realtime(self, executor: Executor, stop: StopFlag) -> None:
+        wall0, k = time.monotonic(), 0
+        while not stop and not self.done and rclpy.ok():
+            if self._reschedule:
+                wall0, k = time.monotonic(), 0
+                self._reschedule = False
+            period = self.st.steps_per_publish * self.cfg.simulation.dt
+            self.cycle()
+            k += 1
+            deadline = wall0 + k * period
+            now = time.monotonic()
+            late = now - deadline
+            if late > period:
+                self.overruns += 1
+                self._period_overruns += 1
+                if late > MAX_LAG:
+                    self.resyncs += 1
+                    wall0, k = now, 0
+                    deadline = now
+                    self.get_logger().warning(f"{late:.3f} s behind real time: schedule re-anchored",
+                                              throttle_duration_sec=5.0)
+            if now >= self._next_diag:
+                self.publish_diagnostics(now)
+            spin_ready(executor)
+            while not stop:
+                rem = deadline - time.monotonic()
+                if rem <= 0.0:
+                    break
+                if rem > 1.5e-3:
+                    executor.spin_once(timeout_sec=rem - 1e-3)
+                else:
+                    time.sleep(rem)
+                    break
+
+
+# --------------------------------------------------------------------------------------------
+def topics_text() -> str:
+    rows = [f"  {name}  ({typ}, reliable, keep-last 10, rate: {rate})" for name, typ, rate in TOPICS]
+    rows.append("  /steering/command  (shimmy_msgs/msg/SteeringCommand, subscribed, reliable, keep-last 10)")
+    return "\n".join(rows)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    epilog = (
+        "ROS arguments follow --ros-args, e.g.\n"
+        "  chassis_sim --fast --ros-args --params-file config/shimmy.yaml -p nes.enabled:=[false,false,false,false]\n"
+        "\nTopics:\n" + topics_text() +
+        "\n\nServices:\n  ~/reset  (std_srvs/srv/Trigger: back to the initial state; simulation time continues)\n"
+        "  ~/kick   (shimmy_msgs/srv/Kick: add to one wheel's steer angle/rate)\n"
+        "\nParameters (model keys: see config/shimmy.yaml; runtime ones may be set while running):\n"
+        + parameter_table(ALL_SPECS)
+    )
+    ap = argparse.ArgumentParser(prog=NODE_NAME, description="Full-vehicle shimmy simulation (ROS 2 node); "
+                                 "owns the simulation time and publishes /clock.",
+                                 epilog=epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--speed", type=float, help="simulation.speed [m/s]")
+    ap.add_argument("--fast", action="store_true", help="mode fast (as fast as possible)")
+    ap.add_argument("--duration", type=float, help="stop after this many seconds of simulation time")
+    ap.add_argument("--publish-rate", type=float, help="publish_rate [Hz]")
+    return ap
+
+
+def _overrides(args: argparse.Namespace) -> list[Parameter]:
+    return overrides_from_args({"simulation.speed": args.speed, "mode": "fast" if args.fast else None,
+                                "duration": args.duration, "publish_rate": args.publish_rate})
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_node(NODE_NAME, argv, build_parser(), lambda a: ChassisSim(_overrides(a)),
+                    lambda node, ex, stop: node.run(ex, stop))
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

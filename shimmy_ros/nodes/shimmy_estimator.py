@@ -1,0 +1,208 @@
+"""shimmy_estimator: online per-wheel shimmy estimate from the wheel states (thin layer over
+:class:`shimmy_ros.core.signals.ShimmyEstimator`).
+
+Every ``/chassis/wheel_states`` message adds one sample (header stamp, steer angle per wheel) to
+the sliding window; that is all the callback does (a few microseconds, so 1 kHz input leaves no
+backlog). The estimate — mean |peak| of the steer angle over the window (paper Eq. 24),
+dominant frequency (FFT), envelope trend, alarm level with hysteresis — is computed only when the
+stamps cross the next multiple of ``1/publish_rate`` and published on ``/shimmy/estimate``
+stamped with the newest sample's time. The node therefore runs in the time base of the data
+(simulation time) and needs neither ``/clock`` nor ``use_sim_time``; stamps going back (a restarted
+simulation) restart the window. Detection delay: see docs/nodes.md (measured by
+tests/test_nodes_logic.py::test_estimator_detection_delay).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from shimmy_msgs.msg import ShimmyEstimate, WheelStates
+
+from shimmy_ros.core.params import WHEELS, ParamSpec
+from shimmy_ros.core.signals import ALARM_SHIMMY, ALARM_WARN, ShimmyEstimator
+from shimmy_ros.nodes import convert
+from shimmy_ros.nodes.ros_params import NodeParameters, node_spec, overrides_from_args, parameter_table, run_node
+
+NODE_NAME = "shimmy_estimator"
+QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                 durability=DurabilityPolicy.VOLATILE)
+# The input may be fast (1 kHz): a deeper reader queue rides out scheduling hiccups.
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+ALARM_NAMES = ("OK", "WARN", "SHIMMY")
+
+NODE_SPECS: tuple[ParamSpec, ...] = (
+    node_spec("publish_rate", 10.0, "Hz", "rate of /shimmy/estimate in the time base of the wheel-state "
+              "stamps (simulation time)", 0.0, 1000.0, lo_open=True),
+    node_spec("window", 2.0, "s", "length of the sliding window", 0.0, 60.0, lo_open=True),
+    node_spec("warn_amplitude", 0.005, "rad", "amplitude that raises the WARN alarm", 0.0, 1.0, lo_open=True),
+    node_spec("shimmy_amplitude", 0.02, "rad", "amplitude that raises the SHIMMY alarm", 0.0, 1.0,
+              lo_open=True),
+    node_spec("hysteresis", 0.8, "", "an alarm clears below this fraction of its raise threshold", 0.0, 1.0,
+              lo_open=True),
+    node_spec("trend_threshold", 0.05, "1/s", "|growth rate| of ln(peak amplitude) below which the trend is "
+              "steady", 0.0, 100.0),
+    node_spec("diagnostics_period", 1.0, "s", "wall-clock period of /diagnostics", 0.0, 60.0, lo_open=True),
+)
+
+
+def build(values: Mapping[str, Any]) -> dict[str, Any]:
+    from shimmy_ros.core.errors import ConfigError
+
+    v = dict(values)
+    if v["warn_amplitude"] > v["shimmy_amplitude"]:
+        raise ConfigError(f"warn_amplitude = {v['warn_amplitude']!r} rad must not exceed shimmy_amplitude = "
+                          f"{v['shimmy_amplitude']!r} rad")
+    return v
+
+
+def make_estimator(v: Mapping[str, Any]) -> ShimmyEstimator:
+    return ShimmyEstimator(window=v["window"], warn_amplitude=v["warn_amplitude"],
+                           shimmy_amplitude=v["shimmy_amplitude"], hysteresis=v["hysteresis"],
+                           trend_threshold=v["trend_threshold"])
+
+
+class ShimmyEstimatorNode(Node):
+    def __init__(self, overrides: Sequence[Parameter] = (), context: Context | None = None) -> None:
+        super().__init__(NODE_NAME, parameter_overrides=list(overrides), context=context)
+        self.params = NodeParameters(self, NODE_SPECS, build, self._on_change)
+        self.v: dict[str, Any] = self.params.declare()
+        self.est = make_estimator(self.v)
+        self.pub = self.create_publisher(ShimmyEstimate, "/shimmy/estimate", QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS)
+        self.create_subscription(WheelStates, "/chassis/wheel_states", self._on_wheels, INPUT_QOS)
+        self._diag_timer = self.create_timer(self.v["diagnostics_period"], self._diagnostics,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.received = 0
+        self.published = 0
+        self.time_jumps = 0
+        self.missing = 0
+        self._t_last: float | None = None
+        self._dt_min = math.inf
+        self._next_pub = -math.inf
+        self._levels = [0, 0, 0, 0]
+        self._compute_s = 0.0
+        self._compute_max = 0.0
+        self._computes = 0
+        self.last: ShimmyEstimate | None = None
+        self.get_logger().info(
+            f"ready: window {self.v['window']:g} s, estimate at {self.v['publish_rate']:g} Hz (data time), "
+            f"alarms WARN >= {self.v['warn_amplitude']:g} rad, SHIMMY >= {self.v['shimmy_amplitude']:g} rad "
+            f"(release at x{self.v['hysteresis']:g})")
+
+    def _on_change(self, changed: dict[str, Any], v: dict[str, Any]) -> None:
+        self.v = v
+        if any(k in changed for k in ("window", "warn_amplitude", "shimmy_amplitude", "hysteresis",
+                                      "trend_threshold")):
+            t, x = self.est.samples()
+            self.est = make_estimator(v)  # alarms restart at OK; the samples are kept
+            for ti, xi in zip(t, x, strict=True):
+                self.est.add(float(ti), xi)
+        if "publish_rate" in changed:
+            self._next_pub = -math.inf
+        if "diagnostics_period" in changed:
+            self._diag_timer.cancel()
+            self._diag_timer = self.create_timer(v["diagnostics_period"], self._diagnostics,
+                                                 clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _on_wheels(self, msg: WheelStates) -> None:
+        t = convert.stamp_to_seconds(msg.header.stamp)
+        last = self._t_last
+        if last is not None:
+            dt = t - last
+            if dt < 0.0:
+                self.time_jumps += 1
+                self._next_pub = -math.inf
+                self._dt_min = math.inf
+                self.get_logger().info(f"wheel-state time went back ({last:.3f} -> {t:.3f} s): window restarted")
+            elif dt > 0.0:
+                if dt < self._dt_min:
+                    self._dt_min = dt
+                elif dt > 1.5 * self._dt_min:
+                    self.missing += int(round(dt / self._dt_min)) - 1
+        self._t_last = t
+        self.est.add(t, msg.steer_angle)
+        self.received += 1
+        if t >= self._next_pub:
+            self._publish(t)
+            rate = self.v["publish_rate"]
+            self._next_pub = (math.floor(t * rate + 1e-9) + 1) / rate
+
+    def _publish(self, t: float) -> None:
+        c0 = time.perf_counter()
+        estimates = self.est.estimate()
+        msg = convert.estimate_msg(t, self.est.window, estimates)
+        self.pub.publish(msg)
+        c = time.perf_counter() - c0
+        self._compute_s += c
+        self._compute_max = max(self._compute_max, c)
+        self._computes += 1
+        self.published += 1
+        self.last = msg
+        for i, (e, level) in enumerate(estimates):
+            if level != self._levels[i]:
+                text = (f"{WHEELS[i]}: alarm {ALARM_NAMES[self._levels[i]]} -> {ALARM_NAMES[level]} at t = "
+                        f"{t:.3f} s (amplitude {e.amplitude:.4g} rad, {e.frequency:.3g} Hz)")
+                if level > self._levels[i]:
+                    self.get_logger().warning(text)
+                else:
+                    self.get_logger().info(text)
+                self._levels[i] = level
+
+    def _diagnostics(self) -> None:
+        worst = max(self._levels)
+        level = "ERROR" if worst >= ALARM_SHIMMY else "WARN" if worst >= ALARM_WARN else "OK"
+        wheels = [f"{w}:{ALARM_NAMES[a]}" for w, a in zip(WHEELS, self._levels, strict=True)]
+        values: dict[str, Any] = {
+            "received": self.received, "published": self.published, "missing_samples": self.missing,
+            "time_jumps": self.time_jumps, "samples_in_window": len(self.est.samples()[0]),
+            "newest_stamp": self._t_last if self._t_last is not None else "none",
+            "compute_mean_ms": 1e3 * self._compute_s / self._computes if self._computes else 0.0,
+            "compute_max_ms": 1e3 * self._compute_max, "alarms": " ".join(wheels),
+        }
+        if self.last is not None:
+            values["amplitude"] = list(self.last.amplitude)
+            values["frequency"] = list(self.last.frequency)
+        msg = "no wheel states yet" if self._t_last is None else "alarms " + " ".join(wheels)
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [convert.diagnostic_status(NODE_NAME, level, msg, values)]
+        self.pub_diag.publish(arr)
+        self._compute_max = 0.0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    epilog = (
+        "Topics:\n"
+        "  /chassis/wheel_states  (shimmy_msgs/msg/WheelStates, subscribed, reliable, keep-last 100)\n"
+        "  /shimmy/estimate       (shimmy_msgs/msg/ShimmyEstimate, reliable, keep-last 10, rate: publish_rate "
+        "of the data time)\n"
+        "  /diagnostics           (diagnostic_msgs/msg/DiagnosticArray, every diagnostics_period of wall time)\n"
+        "\nParameters (all may be set while running):\n" + parameter_table(NODE_SPECS)
+    )
+    ap = argparse.ArgumentParser(prog=NODE_NAME, description="Online per-wheel shimmy estimator (ROS 2 node).",
+                                 epilog=epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--publish-rate", type=float, help="publish_rate [Hz]")
+    ap.add_argument("--window", type=float, help="window [s]")
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_node(NODE_NAME, argv, build_parser(), lambda a: ShimmyEstimatorNode(
+        overrides_from_args({"publish_rate": a.publish_rate, "window": a.window})))
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

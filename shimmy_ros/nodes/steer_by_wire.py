@@ -1,0 +1,237 @@
+"""steer_by_wire: per-wheel steering references from a driving demand and the body state (thin
+layer over :class:`shimmy_ros.core.steering.SteeringController`; the law is documented there and
+in docs/nodes.md).
+
+Inputs: ``/cmd_vel`` (``geometry_msgs/Twist``: ``angular.z`` = yaw-rate demand [rad/s];
+``linear.x`` is not used — the speed is the chassis' ``simulation.speed``), ``/chassis/body_state``
+(speed, yaw rate, Y, heading) and ``/shimmy/estimate`` (alarm levels and dominant frequency).
+Output: ``/steering/command`` (``shimmy_msgs/SteeringCommand``) at ``rate`` Hz of the body-state
+time: a command is computed when a body-state stamp crosses the next multiple of ``1/rate`` and is
+stamped with that body-state time (simulation time), so the node follows the simulation whether
+or not it runs with ``use_sim_time``, and it stops commanding when the body state stops (the
+chassis then treats the command as stale). ``cmd_vel`` older than ``cmd_vel_timeout`` and
+estimates older than ``estimate_timeout`` (both in body-state time since reception) are ignored.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
+from rclpy.clock import Clock, ClockType
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from shimmy_msgs.msg import BodyState, ShimmyEstimate, SteeringCommand
+
+from shimmy_ros.core.params import ParamSpec, default_config
+from shimmy_ros.core.steering import MODES, SteeringController, SteeringLawParams, SteeringOutput
+from shimmy_ros.nodes import convert
+from shimmy_ros.nodes.ros_params import NodeParameters, node_spec, overrides_from_args, parameter_table, run_node
+
+NODE_NAME = "steer_by_wire"
+QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                 durability=DurabilityPolicy.VOLATILE)
+_D = SteeringLawParams()
+_V = default_config().vehicle
+
+# ROS parameter name -> SteeringLawParams field
+LAW_FIELDS = {
+    "mode": "mode", "geometry.l_f": "l_f", "geometry.l_r": "l_r", "geometry.d_T": "d_T",
+    "yaw_rate_gain": "yaw_rate_gain", "feedforward_gain": "feedforward_gain",
+    "understeer_gradient": "understeer_gradient", "rear_ratio": "rear_ratio", "ackermann": "ackermann",
+    "max_steer": "max_steer", "max_yaw_rate": "max_yaw_rate", "min_speed": "min_speed",
+    "lane.lookahead_time": "lane_lookahead_time", "lane.heading_gain": "lane_heading_gain",
+    "filter.enabled": "filter_enabled", "filter.cutoff_ratio": "cutoff_ratio",
+    "filter.cutoff_min": "cutoff_min", "filter.cutoff_max": "cutoff_max",
+    "filter.nominal_frequency": "nominal_shimmy_frequency", "filter.min_amplitude": "min_amplitude",
+    "alarm.warn_feedback_scale": "warn_feedback_scale", "alarm.shimmy_feedback_scale": "shimmy_feedback_scale",
+}
+
+NODE_SPECS: tuple[ParamSpec, ...] = (
+    node_spec("rate", 50.0, "Hz", "command rate in the body-state time base (simulation time)", 0.0, 1000.0,
+              lo_open=True, runtime=False),
+    node_spec("mode", _D.mode, "", "'yaw_rate': follow /cmd_vel angular.z; 'lane_keeping': hold Y = 0",
+              kind="choice", choices=MODES),
+    node_spec("geometry.l_f", _V.l_f, "m", "CG to front axle (must match the chassis' vehicle.l_f)", 0.0, 10.0,
+              lo_open=True),
+    node_spec("geometry.l_r", _V.l_r, "m", "CG to rear axle (must match vehicle.l_r)", 0.0, 10.0, lo_open=True),
+    node_spec("geometry.d_T", _V.d_T, "m", "half track for the Ackermann split (vehicle.d_T)", 0.0, 5.0),
+    node_spec("yaw_rate_gain", _D.yaw_rate_gain, "rad/(rad/s)", "yaw-rate feedback gain k_r", 0.0, 10.0),
+    node_spec("feedforward_gain", _D.feedforward_gain, "", "scale of the kinematic feedforward", 0.0, 10.0),
+    node_spec("understeer_gradient", _D.understeer_gradient, "rad/(m/s^2)", "K_us of the feedforward "
+              "(0: neutral steer, right for the default model)", -1.0, 1.0),
+    node_spec("rear_ratio", _D.rear_ratio, "", "rear/front steer ratio (negative: counter-steer; 0: rear "
+              "wheels straight)", -1.0, 0.9),
+    node_spec("ackermann", _D.ackermann, "", "split each axle's angle to left/right by Ackermann geometry",
+              kind="bool"),
+    node_spec("max_steer", _D.max_steer, "rad", "clamp of every wheel reference (keep <= the chassis' "
+              "steer_limit)", 0.0, 1.0, lo_open=True),
+    node_spec("max_yaw_rate", _D.max_yaw_rate, "rad/s", "clamp of the yaw-rate demand", 0.0, 10.0, lo_open=True),
+    node_spec("min_speed", _D.min_speed, "m/s", "speed used by the law below this speed", 0.0, 100.0,
+              lo_open=True),
+    node_spec("lane.lookahead_time", _D.lane_lookahead_time, "s", "lane keeping: look-ahead time T_la", 0.0,
+              100.0, lo_open=True),
+    node_spec("lane.heading_gain", _D.lane_heading_gain, "1/s", "lane keeping: heading gain k_psi", 0.0, 100.0),
+    node_spec("filter.enabled", _D.filter_enabled, "", "low-pass the references below the shimmy band",
+              kind="bool"),
+    node_spec("filter.cutoff_ratio", _D.cutoff_ratio, "", "cut-off / shimmy frequency", 0.0, 1.0, lo_open=True),
+    node_spec("filter.cutoff_min", _D.cutoff_min, "Hz", "lower clamp of the cut-off", 0.0, 100.0, lo_open=True),
+    node_spec("filter.cutoff_max", _D.cutoff_max, "Hz", "upper clamp of the cut-off", 0.0, 100.0, lo_open=True),
+    node_spec("filter.nominal_frequency", _D.nominal_shimmy_frequency, "Hz", "shimmy frequency assumed "
+              "without a credible estimate", 0.0, 100.0, lo_open=True),
+    node_spec("filter.min_amplitude", _D.min_amplitude, "rad", "smallest estimated amplitude whose frequency "
+              "is trusted", 0.0, 1.0),
+    node_spec("alarm.warn_feedback_scale", _D.warn_feedback_scale, "", "feedback gain factor on a wheel in "
+              "WARN", 0.0, 1.0),
+    node_spec("alarm.shimmy_feedback_scale", _D.shimmy_feedback_scale, "", "feedback gain factor on a wheel "
+              "in SHIMMY", 0.0, 1.0),
+    node_spec("cmd_vel_timeout", 1.0, "s", "a /cmd_vel older than this (body-state time) counts as zero demand",
+              0.0, 1e4, lo_open=True),
+    node_spec("estimate_timeout", 1.0, "s", "a /shimmy/estimate older than this is ignored", 0.0, 1e4,
+              lo_open=True),
+    node_spec("diagnostics_period", 1.0, "s", "wall-clock period of /diagnostics", 0.0, 60.0, lo_open=True),
+)
+
+
+def build(values: Mapping[str, Any]) -> dict[str, Any]:
+    from shimmy_ros.core.errors import ConfigError
+
+    v = dict(values)
+    if v["filter.cutoff_min"] > v["filter.cutoff_max"]:
+        raise ConfigError(f"filter.cutoff_min = {v['filter.cutoff_min']!r} Hz must not exceed filter.cutoff_max = "
+                          f"{v['filter.cutoff_max']!r} Hz")
+    if v["filter.cutoff_max"] >= 0.45 * v["rate"]:
+        raise ConfigError(f"filter.cutoff_max = {v['filter.cutoff_max']!r} Hz must be below 0.45 * rate = "
+                          f"{0.45 * v['rate']:g} Hz")
+    v["law"] = SteeringLawParams(**{f: v[k] for k, f in LAW_FIELDS.items()})
+    return v
+
+
+class SteerByWire(Node):
+    def __init__(self, overrides: Sequence[Parameter] = (), context: Context | None = None) -> None:
+        super().__init__(NODE_NAME, parameter_overrides=list(overrides), context=context)
+        self.params = NodeParameters(self, NODE_SPECS, build, self._on_change)
+        self.v: dict[str, Any] = self.params.declare()
+        self.ctl = SteeringController(self.v["law"], rate=self.v["rate"])
+        self.pub = self.create_publisher(SteeringCommand, "/steering/command", QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS)
+        self.create_subscription(BodyState, "/chassis/body_state", self._on_body, QOS)
+        self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, QOS)
+        self.create_subscription(ShimmyEstimate, "/shimmy/estimate", self._on_estimate, QOS)
+        self._diag_timer = self.create_timer(self.v["diagnostics_period"], self._diagnostics,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._t_body: float | None = None
+        self._next = -math.inf
+        self._yaw_cmd = 0.0
+        self._t_cmd = -math.inf
+        self._est: convert.EstimateSample | None = None
+        self._t_est = -math.inf
+        self.published = 0
+        self.last_output: SteeringOutput | None = None
+        self.get_logger().info(
+            f"ready: mode {self.v['mode']}, commands at {self.v['rate']:g} Hz (body-state time), yaw-rate gain "
+            f"{self.v['yaw_rate_gain']:g}, rear ratio {self.v['rear_ratio']:g}, shimmy low-pass "
+            f"{'on' if self.v['filter.enabled'] else 'off'} (cut-off {self.v['filter.cutoff_ratio']:g} x shimmy "
+            "frequency)")
+
+    def _on_change(self, changed: dict[str, Any], v: dict[str, Any]) -> None:
+        self.v = v
+        self.ctl.set_params(v["law"])
+        if "diagnostics_period" in changed:
+            self._diag_timer.cancel()
+            self._diag_timer = self.create_timer(v["diagnostics_period"], self._diagnostics,
+                                                 clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _now(self) -> float:
+        return -math.inf if self._t_body is None else self._t_body
+
+    def _on_cmd_vel(self, msg: Twist) -> None:
+        r = float(msg.angular.z)
+        if not math.isfinite(r):
+            self.get_logger().warning(f"/cmd_vel angular.z = {r!r} ignored (not finite)", throttle_duration_sec=1.0)
+            return
+        self._yaw_cmd = r
+        self._t_cmd = self._now()
+
+    def _on_estimate(self, msg: ShimmyEstimate) -> None:
+        self._est = convert.estimate_from_msg(msg)
+        self._t_est = self._now()
+
+    def _on_body(self, msg: BodyState) -> None:
+        b = convert.body_state_from_msg(msg)
+        if self._t_body is not None and b.t < self._t_body:
+            self.get_logger().info("body-state time went back: controller restarted")
+            self._next = -math.inf
+            self.ctl.reset()
+            self._t_cmd = self._t_est = -math.inf
+        self._t_body = b.t
+        if b.t < self._next:
+            return
+        rate = self.v["rate"]
+        self._next = (math.floor(b.t * rate + 1e-9) + 1) / rate
+        yaw_cmd = self._yaw_cmd if b.t - self._t_cmd <= self.v["cmd_vel_timeout"] else 0.0
+        est = self._est if self._est is not None and b.t - self._t_est <= self.v["estimate_timeout"] else None
+        zeros = (0.0, 0.0, 0.0, 0.0)
+        out = self.ctl.update(
+            u=b.v_x, yaw_rate=b.yaw_rate, y=b.y, heading=b.heading, yaw_rate_command=yaw_cmd,
+            alarm=tuple(int(a) for a in est.alarm_level) if est is not None else (0, 0, 0, 0),
+            amplitude=tuple(est.amplitude) if est is not None else zeros,
+            frequency=tuple(est.frequency) if est is not None else zeros)
+        self.pub.publish(convert.steering_command(b.t, out.reference))
+        self.published += 1
+        self.last_output = out
+
+    def _diagnostics(self) -> None:
+        out = self.last_output
+        values: dict[str, Any] = {"published": self.published, "mode": self.v["mode"]}
+        if out is not None:
+            values.update(reference=list(out.reference), yaw_rate_demand=out.yaw_rate_demand,
+                          cutoff_hz=out.cutoff, shimmy_frequency_hz=out.shimmy_frequency)
+        if self._est is not None:
+            values["alarm_level"] = [int(a) for a in self._est.alarm_level]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        level = "OK" if out is not None else "WARN"
+        msg = "commanding" if out is not None else "waiting for /chassis/body_state"
+        if self._est is not None and np.any(self._est.alarm_level >= 2):
+            msg += "; feedback reduced on wheels in shimmy alarm"
+        arr.status = [convert.diagnostic_status(NODE_NAME, level, msg, values)]
+        self.pub_diag.publish(arr)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    epilog = (
+        "Topics:\n"
+        "  /cmd_vel            (geometry_msgs/msg/Twist, subscribed: angular.z = yaw-rate demand)\n"
+        "  /chassis/body_state (shimmy_msgs/msg/BodyState, subscribed)\n"
+        "  /shimmy/estimate    (shimmy_msgs/msg/ShimmyEstimate, subscribed)\n"
+        "  /steering/command   (shimmy_msgs/msg/SteeringCommand, published at `rate` of body-state time)\n"
+        "  /diagnostics        (diagnostic_msgs/msg/DiagnosticArray, every diagnostics_period of wall time)\n"
+        "All reliable, keep-last 10.\n"
+        "\nParameters:\n" + parameter_table(NODE_SPECS)
+    )
+    ap = argparse.ArgumentParser(prog=NODE_NAME, description="Steer-by-wire controller (ROS 2 node): "
+                                 "yaw-rate / lane-keeping law with shimmy-aware shaping.",
+                                 epilog=epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--mode", choices=MODES, help="mode")
+    ap.add_argument("--rate", type=float, help="rate [Hz]")
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_node(NODE_NAME, argv, build_parser(), lambda a: SteerByWire(
+        overrides_from_args({"mode": a.mode, "rate": a.rate})))
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())
+
