@@ -37,15 +37,15 @@ experiments:
     parameters:
       simulation: {initial_steer_angle: [0.0, 0.0, 0.0, 0.0]}
   smoke:
-    description: Two speeds, NES on and off (about 40 s of simulation time); used by the tests.
+    description: Two speeds, NES on and off (80 s of simulation time); used by the tests.
     speeds: [18.0, 22.0]
-    dwell: 10.0
-    transient: 5.0
+    dwell: 20.0
+    transient: 8.0
     kick: {wheel: FL, d_steer_angle: 0.02, d_steer_rate: 0.0, every_step: false}
     runs:
       - {name: nes, nes: true, kick: {d_steer_angle: 0.002}}
       - {name: no_nes, nes: false}
     reset_between_runs: true
-    sim: {publish_rate: 100.0, max_real_time_factor: 10.0}
+    sim: {publish_rate: 100.0, max_real_time_factor: 20.0}
     parameters:
       simulation: {initial_steer_angle: [0.0, 0.0, 0.0, 0.0]}

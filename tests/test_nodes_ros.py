@@ -252,7 +252,10 @@ def _core_theta(t_end: float, **over: Any) -> tuple[np.ndarray, np.ndarray]:
 def test_topics_rates_and_contents(suite: Suite) -> None:
     p = suite.probe
     p.wait_sim(4.0)
-    time.sleep(0.5)
+    # discovery between the probe and the followers' publishers may finish later than chassis_sim's
+    p.wait_until(lambda: len(p.msgs("/steering/command")) > 20 and len(p.estimates()) > 5
+                 and p.diag("steer_by_wire") is not None and p.diag("shimmy_estimator") is not None, 30.0,
+                 "commands, estimates and diagnostics of the followers")
     for name in ("/chassis/wheel_states", "/chassis/nes_states", "/chassis/body_state", "/chassis/pose",
                  "/chassis/twist"):
         m = p.msgs(name)
@@ -392,17 +395,21 @@ def test_refused_parameters_keep_the_old_values(suite: Suite) -> None:
 
 def test_nan_and_out_of_range_commands_are_refused(suite: Suite) -> None:
     p = suite.probe
-    for ref in ([math.nan, 0.0, 0.0, 0.0], [0.0, 0.5, 0.0, 0.0], [0.0, 0.0, math.inf, 0.0]):
-        msg = SteeringCommand()
-        msg.steer_reference = np.array(ref)
-        p.cmd_pub.publish(msg)
-        time.sleep(0.05)
 
     def refused() -> bool:
         d = p.diag("chassis_sim: steering command")
         return d is not None and int(d[1]["refused_nonfinite"]) >= 2 and int(d[1]["refused_out_of_range"]) >= 1
 
-    p.wait_until(refused, 10.0, "refused commands on /diagnostics")
+    # keep-last 10 on a loaded machine may overwrite one in the queue: offer them until counted
+    deadline = time.monotonic() + 20.0
+    while not refused() and time.monotonic() < deadline:
+        for ref in ([math.nan, 0.0, 0.0, 0.0], [0.0, 0.5, 0.0, 0.0], [0.0, 0.0, math.inf, 0.0]):
+            msg = SteeringCommand()
+            msg.steer_reference = np.array(ref)
+            p.cmd_pub.publish(msg)
+            time.sleep(0.05)
+        time.sleep(0.5)
+    assert refused(), "refused commands not reported on /diagnostics"
     _, v = p.diag("chassis_sim: steering command")  # type: ignore[misc]
     assert "steer_reference" in v["last_refusal"]
     assert "steering command refused" in suite.procs["chassis_sim"].output()

@@ -44,8 +44,9 @@ Branches
 Per (variant, speed) the converged amplitudes are clustered (sorted; a new cluster where consecutive
 amplitudes differ by more than the factor ``cluster_gap``; equilibria form their own cluster), and
 clusters at adjacent speeds are linked into branches when their amplitudes differ by less than
-``link_factor``. A branch end next to a linear Hopf speed (:func:`shimmy_ros.core.stability.
-hopf_points`) with a small amplitude is a Hopf end, otherwise a fold (or the grid edge); a branch
+``link_factor``. A branch end within one grid step of a linear Hopf speed
+(:func:`shimmy_ros.core.stability.hopf_points`) where the branch is the lowest oscillating solution
+is a Hopf end, otherwise a fold (or the grid edge when the grid ends there); a branch
 with folds at both ends is detached from the trivial solution (an isola in the paper's sense,
 closed by an unstable branch). :func:`hysteresis_intervals` gives the speed ranges where up- and
 down-sweeps disagree; :func:`basin_boundary` bisects θ0 between the two attractors (the procedure
@@ -71,6 +72,8 @@ from shimmy_ros.core.signals import amplitude as peak_amplitude
 from shimmy_ros.core.signals import dominant_frequency
 from shimmy_ros.core.stability import hopf_points
 
+FloatSeq = Sequence[float] | np.ndarray
+"""A sequence of floats or a 1-D numpy array."""
 VARIANTS = ("no_nes", "nes")
 KINDS = ("equilibrium", "periodic", "modulated", "transient", "diverged")
 STEADY_KINDS = ("equilibrium", "periodic", "modulated")
@@ -208,7 +211,7 @@ def _settle(X: np.ndarray, P: np.ndarray, t_run: float, rule: SteadyStateRule, d
 # ---------------------------------------------------------------------------------------------
 # clustering, branches, hysteresis
 # ---------------------------------------------------------------------------------------------
-def cluster_amplitudes(amplitudes: Sequence[float], kinds: Sequence[str] | None = None,
+def cluster_amplitudes(amplitudes: FloatSeq, kinds: Sequence[str] | np.ndarray | None = None,
                        gap: float = 2.0) -> np.ndarray:
     """Cluster labels (0, 1, … in increasing amplitude) of the steady amplitudes at one speed.
 
@@ -276,18 +279,18 @@ def link_branches(clusters: Table, link_factor: float = 2.5) -> np.ndarray:
         rows_v = np.nonzero(var == v)[0]
         grid = np.unique(spd[rows_v])
         next_id = 1
-        prev: list[int] = []
+        prev: list[Any] = []
         for u in grid:
             here = [i for i in rows_v if spd[i] == u]
-            cur = []
+            cur: list[Any] = []
             for i in here:
                 if kind[i] == "equilibrium":
                     bid[i] = 0
             osc = [i for i in here if kind[i] != "equilibrium"]
             pairs = sorted(((abs(math.log(amp[i] / amp[j])), i, j) for i in osc for j in prev),
                            key=lambda x: x[0])
-            used_i: set[int] = set()
-            used_j: set[int] = set()
+            used_i: set[Any] = set()
+            used_j: set[Any] = set()
             for dist, i, j in pairs:
                 if i in used_i or j in used_j or dist > math.log(link_factor):
                     continue
@@ -303,7 +306,7 @@ def link_branches(clusters: Table, link_factor: float = 2.5) -> np.ndarray:
     return bid
 
 
-def hysteresis_intervals(speeds: Sequence[float], a_up: Sequence[float], a_down: Sequence[float],
+def hysteresis_intervals(speeds: FloatSeq, a_up: FloatSeq, a_down: FloatSeq,
                          rtol: float = 0.5, a_eq: float = 1e-5) -> list[tuple[float, float]]:
     """Speed intervals ``[u_start, u_end]`` where the up-sweep and the down-sweep amplitudes at the
     same speed disagree: ``|ln(max(a_up, a_eq) / max(a_down, a_eq))| > ln(1 + rtol)``.
@@ -374,7 +377,7 @@ class BifurcationDiagram:
     def hysteresis(self, variant: str = "nes", rtol: float = 0.5) -> list[dict[str, Any]]:
         """Hysteresis intervals per pair of chains with the same start (up vs down), Eq. 24 amplitudes."""
         r = self.runs
-        out = []
+        out: list[dict[str, Any]] = []
         m = (r["variant"] == variant) & (r["source"] != "ic")
         if not np.any(m):
             return out
@@ -486,7 +489,7 @@ def _cluster_table(runs: Table, gap: float, link_factor: float) -> tuple[Table, 
     return ct, run_cluster
 
 
-def _branches(ct: Table, hopf: dict[str, list[dict[str, Any]]], hopf_frac: float = 0.5) -> list[Branch]:
+def _branches(ct: Table, hopf: dict[str, list[dict[str, Any]]]) -> list[Branch]:
     out: list[Branch] = []
     if len(ct) == 0:
         return out
@@ -505,7 +508,6 @@ def _branches(ct: Table, hopf: dict[str, list[dict[str, Any]]], hopf_frac: float
             kind = kinds.pop() if len(kinds) == 1 else "mixed"
             br = Branch(v, int(b), kind, sp, a, ct["amplitude_min"][m][order], ct["amplitude_max"][m][order])
             if kind != "equilibrium":
-                amax = float(np.max(a))
                 for side, su, au in (("start", sp[0], a[0]), ("end", sp[-1], a[-1])):
                     gi = int(np.searchsorted(grid, su))
                     nb = gi - 1 if side == "start" else gi + 1
@@ -514,14 +516,17 @@ def _branches(ct: Table, hopf: dict[str, list[dict[str, Any]]], hopf_frac: float
                     else:
                         lo, hi = sorted((float(grid[nb]), float(su)))
                         near_hopf = any(lo - 1e-9 <= h <= hi + 1e-9 for h in hs)
-                        etype = "hopf" if (near_hopf and au < hopf_frac * amax) else "fold"
+                        here = mv & (ct["speed"] == su) & (ct["kind"] != "equilibrium")
+                        lowest = bool(au <= np.min(ct["amplitude"][here]))
+                        # the branch born at a Hopf point is the lowest oscillation next to it
+                        etype = "hopf" if (near_hopf and lowest) else "fold"
                     setattr(br, side, etype)
             out.append(br)
     return out
 
 
-def sws_bifurcation(cfg: Config, speeds: Sequence[float] = DEFAULT_SPEEDS,
-                    theta0s: Sequence[float] = DEFAULT_THETA0, strokes: Sequence[float] = DEFAULT_STROKES,
+def sws_bifurcation(cfg: Config, speeds: FloatSeq = DEFAULT_SPEEDS,
+                    theta0s: FloatSeq = DEFAULT_THETA0, strokes: FloatSeq = DEFAULT_STROKES,
                     variants: Sequence[str] = VARIANTS, chains: Sequence[ChainSpec] = DEFAULT_CHAINS,
                     rule: SteadyStateRule | None = None, cluster_gap: float = 2.0, link_factor: float = 2.5,
                     basin_iterations: int = 0, progress: bool = True) -> BifurcationDiagram:
@@ -646,7 +651,7 @@ def _hopf_table(cfg: Config, variants: Iterable[str]) -> dict[str, list[dict[str
     return out
 
 
-def basin_boundary(cfg: Config, speeds: Sequence[float], theta_low: float = 1e-3, theta_high: float = 0.3,
+def basin_boundary(cfg: Config, speeds: FloatSeq, theta_low: float = 1e-3, theta_high: float = 0.3,
                    n_iter: int = 8, rule: SteadyStateRule | None = None, gap: float = 2.0,
                    progress: bool = True) -> Table:
     """θ0 on the boundary between the basins of the low and the high NES attractor (Sect. 3.2.3,
@@ -688,7 +693,7 @@ def basin_boundary(cfg: Config, speeds: Sequence[float], theta_low: float = 1e-3
                   "amplitude_low": "rad", "amplitude_high": "rad"})
 
 
-def direct_runs(cfg: Config, speeds: Sequence[float], theta0: float, nes: bool, stroke0: float = 0.0,
+def direct_runs(cfg: Config, speeds: FloatSeq, theta0: float, nes: bool, stroke0: float = 0.0,
                 rule: SteadyStateRule | None = None) -> _Stats:
     """Fresh runs (one per speed) under the same transient rule, without extension: the reference
     the tests compare the diagram with (Eq. 24 amplitudes in ``.amplitude``)."""
@@ -701,6 +706,7 @@ def direct_runs(cfg: Config, speeds: Sequence[float], theta0: float, nes: bool, 
 # ---------------------------------------------------------------------------------------------
 # full vehicle (Fig. 14a-c)
 # ---------------------------------------------------------------------------------------------
+DEFAULT_VEHICLE_SPEEDS = tuple(float(x) for x in np.arange(10.0, 34.01, 2.0))
 VEHICLE_SIGNALS = tuple(f"theta_{w}" for w in WHEELS) + ("v_y", "yaw_rate") + tuple(
     f"stroke_{w}" for w in WHEELS)
 VEHICLE_UNITS = {**{f"theta_{w}": "rad" for w in WHEELS}, "v_y": "m/s", "yaw_rate": "rad/s",
@@ -739,8 +745,8 @@ class VehicleBifurcation:
         return write_json(path, self.to_dict())
 
 
-def vehicle_bifurcation(cfg: Config, speeds: Sequence[float] = tuple(float(u) for u in np.arange(10, 35, 2.0)),
-                        theta0s: Sequence[float] = (1e-3, 0.02), wheel: int = 0,
+def vehicle_bifurcation(cfg: Config, speeds: FloatSeq = DEFAULT_VEHICLE_SPEEDS,
+                        theta0s: FloatSeq = (1e-3, 0.02), wheel: int = 0,
                         variants: Sequence[str] = VARIANTS, rule: SteadyStateRule | None = None,
                         record_dt: float = 1e-3, cluster_gap: float = 2.0, progress: bool = True) -> VehicleBifurcation:
     """Full vehicle (Eq. 26-29 with four SWS+NES) at each speed, one fresh run per (variant, θ0):

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from shimmy_ros.analysis.bifurcation import SteadyStateRule, _progress, _settle
+from shimmy_ros.analysis.bifurcation import FloatSeq, SteadyStateRule, _progress, _settle
 from shimmy_ros.analysis.tables import Table, write_json
 from shimmy_ros.core.model import sws_initial, sws_params
 from shimmy_ros.core.params import Config
@@ -42,7 +42,7 @@ def reference_amplitude(cfg: Config, u: float, rule: SteadyStateRule, theta0: fl
     return 0.0 if cls[0][0] == "equilibrium" else float(st.amplitude[0])
 
 
-def _runs(cfgs: Sequence[Config], u: float, theta0s: Sequence[float], rule: SteadyStateRule,
+def _runs(cfgs: Sequence[Config], u: float, theta0s: FloatSeq, rule: SteadyStateRule,
           chunk: int, desc: str, progress: bool) -> tuple[np.ndarray, list[str], np.ndarray, np.ndarray]:
     """Fresh NES runs for every (config, θ0); batched ``chunk`` systems at a time."""
     X, P = [], []
@@ -144,8 +144,8 @@ class NesGrid:
         return write_json(path, self.to_dict())
 
 
-def nes_grid(cfg: Config, omega_s2: Sequence[float] = DEFAULT_OMEGA_S2, zeta_s: Sequence[float] = DEFAULT_ZETA_S,
-             speed: float = 20.0, theta0s: Sequence[float] = DEFAULT_STUDY_THETA0,
+def nes_grid(cfg: Config, omega_s2: FloatSeq = DEFAULT_OMEGA_S2, zeta_s: FloatSeq = DEFAULT_ZETA_S,
+             speed: float = 20.0, theta0s: FloatSeq = DEFAULT_STUDY_THETA0,
              rule: SteadyStateRule | None = None, chunk: int = 64, progress: bool = True) -> NesGrid:
     """ε (Eq. 23) over ω_s² × ζ_s (Eq. 20: K_NES = m_s ω_s², C_NES = m_s ζ_s) at ``speed``, one fresh
     run per grid point and θ0. The paper's optimum (Sect. 3.2.1): ω_s ≈ 2.4e4, ζ_s = 9, ε_min = 0.09;
@@ -221,9 +221,9 @@ class Robustness:
         return write_json(path, self.to_dict())
 
 
-def robustness(cfg: Config, delta_k_s: Sequence[float] = DEFAULT_DELTA_K,
-               delta_zeta_s: Sequence[float] = DEFAULT_DELTA_ZETA, speed: float = 20.0,
-               theta0s: Sequence[float] = (1e-3,), rule: SteadyStateRule | None = None,
+def robustness(cfg: Config, delta_k_s: FloatSeq = DEFAULT_DELTA_K,
+               delta_zeta_s: FloatSeq = DEFAULT_DELTA_ZETA, speed: float = 20.0,
+               theta0s: FloatSeq = (1e-3,), rule: SteadyStateRule | None = None,
                progress: bool = True) -> Robustness:
     """ε (Eq. 23) with the NES force of Eq. 25, ``F̃ = F_NES + m_s δk_s e_y + m_s δζ_s e_y'``, for each
     δk_s [1/s²] (δζ_s = 0) and each δζ_s [1/s] (δk_s = 0) at ``speed`` (Sect. 3.4, Fig. 12)."""

@@ -206,17 +206,21 @@ def run_experiment(experiment: str | None = None, experiment_file: str | Path | 
                                            progress)
         timing.update(timing_ros)
     t0 = time.monotonic()
-    # the model twin replays the runner's logged events (offline: the ideal schedule)
+    # the model twin replays the runner's events at the times the simulation applied them
+    # (offline: the ideal schedule)
+    data = None
+    if bag is not None:
+        from shimmy_ros.analysis.recording import align_events, load_recording
+
+        data = load_recording(bag)
+        events = align_events(events or [], data)
     twin_data, twin_events = simulate_offline(cfg, exp, events)
     twin = analyse_arrays(twin_data, rule, twin_events)
     timing["model_twin"] = time.monotonic() - t0
-    if bag is None:
+    if bag is None or data is None:
         res, data = twin, twin_data
     else:
         t1 = time.monotonic()
-        from shimmy_ros.analysis.recording import load_recording
-
-        data = load_recording(bag)
         res = analyse_arrays(data, rule, events or [])
         res.settings["recording"] = str(bag)
         timing["analysis"] = time.monotonic() - t1
@@ -397,7 +401,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                   f"{'  (not converged: ' + ' '.join(bad) + ')' if bad else ''}")
         if s["max_rel_diff_recording_vs_model"] is not None:
             print(f"recording vs model twin (converged segments): median |Δ| "
-                  f"{100 * s['median_rel_diff_recording_vs_model']:.2f} %, max {100 * s['max_rel_diff_recording_vs_model']:.2f} %")
+                  f"{100 * s['median_rel_diff_recording_vs_model']:.2f} %, "
+                  f"max {100 * s['max_rel_diff_recording_vs_model']:.2f} %")
         print("timing [s]: " + ", ".join(f"{k} {v:.1f}" for k, v in s["timing_s"].items()))
     return 0
 

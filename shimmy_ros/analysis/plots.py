@@ -98,7 +98,7 @@ def plot_sws_bifurcation(diag: BifurcationDiagram, path: str | Path,
     axes[1].set_xlabel("speed u [m/s]")
     h, lab = axes[0].get_legend_handles_labels()
     uniq = dict(zip(lab, h, strict=True))
-    axes[0].legend(uniq.values(), uniq.keys(), fontsize=7, ncol=2, loc="upper right")
+    axes[1].legend(uniq.values(), uniq.keys(), fontsize=7, ncol=2, loc="lower center", framealpha=0.9)
     axes[0].set_title(title or "Single-wheel bifurcation diagram (dashed: linear Hopf speeds)", fontsize=10)
     return _save(fig, path)
 

@@ -23,8 +23,15 @@ Rules (:class:`SegmentRule`)
   agree within ``rtol_trend`` (3 %), or those of its three thirds are not monotone (a fluctuating,
   modulated envelope rather than a drift) and agree within ``rtol`` (20 %).
 * **Frequency**: FFT peak (:func:`shimmy_ros.core.signals.dominant_frequency`) over the window.
+* **Lost samples** (gaps in the stamps, e.g. a recorder that fell behind): never interpolated —
+  peaks are taken within each contiguous block, the frequency from the longest block; each segment
+  reports its ``coverage`` (fraction of the window with samples).
 * **Runs**: with ``events`` (the experiment runner's log), a plateau belongs to the run of the
-  latest event carrying a ``run`` name at or before its start (+ ``run_tol``).
+  latest disturbing event (reset, parameter change, kick) carrying a ``run`` name at or before its
+  start (+ ``run_tol``), else of the first one within ``run_late`` after its start (an action
+  that changes nothing visible cannot be aligned and keeps its late logged time); plateaus before
+  the first one (the simulation running before the experiment started) are dropped. Event times
+  are first moved to when the simulation applied the action (:func:`align_events`).
 * **Direction**: ``up``/``down`` when the plateau's speed is above/below the previous plateau's
   of the same run and NES state (the first plateau takes the direction of the next), else ``hold``.
 * **ε** (Eq. 23) per wheel: amplitude of a NES segment over that of the no-NES segment at the
@@ -81,31 +88,38 @@ class SegmentRule:
     rtol_trend: float = 0.03
     a_eq: float = 1e-5
     speed_match_tol: float = 0.25
-    run_tol: float = 1.0
+    run_tol: float = 0.5
+    run_late: float = 2.0
+    align_window: float = 5.0
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
-def peak_amplitude(x: np.ndarray, refine: bool = True) -> tuple[float, int]:
-    """(mean |peak|, number of peaks) of a sampled signal by Eq. 24; ``refine`` replaces each peak
-    sample by the vertex of the parabola through it and its two neighbours (uniform sampling)."""
+def peaks(x: np.ndarray, refine: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """(indices, |peak| values) of Eq. 24, ``|x_m| > max(|x_{m−1}|, |x_{m+1}|)``; ``refine`` replaces
+    each peak sample by the vertex of the parabola through it and its two neighbours (uniform
+    sampling; not across a zero crossing, where |x| has a kink)."""
     a = np.abs(np.asarray(x, dtype=float))
     if a.size < 3:
-        return 0.0, 0
+        return np.zeros(0, dtype=int), np.zeros(0)
     m = np.nonzero((a[1:-1] > a[:-2]) & (a[1:-1] > a[2:]))[0] + 1
-    if m.size == 0:
-        return 0.0, 0
     pk = a[m]
-    if refine:
+    if refine and m.size:
         y0, y1, y2 = a[m - 1], a[m], a[m + 1]
         den = y0 - 2 * y1 + y2
         with np.errstate(divide="ignore", invalid="ignore"):
             corr = np.where(den < 0, (y2 - y0) ** 2 / (8 * den), 0.0)
-        # a peak of |x| next to a zero crossing is a kink, not a smooth maximum: no correction there
-        same_sign = (np.sign(x[m - 1]) == np.sign(x[m])) & (np.sign(x[m + 1]) == np.sign(x[m]))
+        xs = np.asarray(x, dtype=float)
+        same_sign = (np.sign(xs[m - 1]) == np.sign(xs[m])) & (np.sign(xs[m + 1]) == np.sign(xs[m]))
         pk = y1 - np.where(same_sign, corr, 0.0)
-    return float(np.mean(pk)), int(m.size)
+    return m, pk
+
+
+def peak_amplitude(x: np.ndarray, refine: bool = True) -> tuple[float, int]:
+    """(mean |peak|, number of peaks) of a uniformly sampled signal by Eq. 24 (:func:`peaks`)."""
+    _, pk = peaks(x, refine)
+    return (float(np.mean(pk)), int(pk.size)) if pk.size else (0.0, 0)
 
 
 @dataclass(frozen=True)
@@ -178,8 +192,15 @@ def segment_by_speed(t: np.ndarray, v_x: np.ndarray, nes_t: np.ndarray | None = 
         tm = max([t0] + [float(x) for x in inside]) + rule.t_transient
         if t1 - tm < rule.min_window:
             continue
-        runs = [e for e in events if "run" in e and float(e["t"]) <= t0 + rule.run_tol]
-        run = str(max(runs, key=lambda e: float(e["t"]))["run"]) if runs else ""
+        acts = [e for e in events if "run" in e and e.get("kind") in DISTURBING_EVENTS]
+        before = [e for e in acts if float(e["t"]) <= t0 + rule.run_tol]
+        late = [e for e in acts if t0 + rule.run_tol < float(e["t"]) <= min(t1, t0 + rule.run_late)]
+        if before:
+            run = str(max(before, key=lambda e: float(e["t"]))["run"])
+        elif late:  # an action the recording does not show (no change), logged late
+            run = str(min(late, key=lambda e: float(e["t"]))["run"])
+        else:
+            run = ""
         segs.append({"t_start": t0, "t_end": t1, "t_measure": tm, "speed": float(np.median(v[a:b])),
                      "nes": str(labels[a]), "run": run, "i0": a, "i1": b})
     out: list[Segment] = []
@@ -200,37 +221,135 @@ def segment_by_speed(t: np.ndarray, v_x: np.ndarray, nes_t: np.ndarray | None = 
     return out
 
 
-def _uniform(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, float]:
-    """Resample to the median step when the stamps are irregular (gaps, jitter)."""
+def align_events(events: Sequence[Mapping[str, Any]], data: Arrays, speed_tol: float = 0.05,
+                 max_offset: float = 5.0) -> list[dict[str, Any]]:
+    """The runner's events with their times moved to when chassis_sim applied them.
+
+    The runner stamps an action with its own view of the simulation clock when the reply arrives;
+    in fast mode, and more so on a loaded machine, that can be off by a second of simulation time
+    or more (either way). The recording shows each parameter change: the ``params`` events are
+    matched, in order, to the changes of (v_x, NES state) in the recording whose new state is the
+    event's target, within ``max_offset`` seconds of the logged time; the change was applied at the
+    start of the cycle that produced the first changed sample (its time minus one publish period).
+    The ``reset`` and ``kick`` of the same step are moved by
+    the same offset (kept in the order reset ≤ parameters ≤ kick). Events without a visible change
+    keep their logged time; the logged time is kept as ``t_logged``. Idempotent."""
+    out = [dict(e) for e in events]
+    if TOPIC_BODY not in data:
+        return out
+    tb = np.asarray(data[TOPIC_BODY]["t"], float)
+    vx = np.asarray(data[TOPIC_BODY]["v_x"], float)
+    if tb.size < 2:
+        return out
+    if TOPIC_NES in data and "enabled" in data[TOPIC_NES]:
+        tn = np.asarray(data[TOPIC_NES]["t"], float)
+        en_rows = np.asarray(data[TOPIC_NES]["enabled"], bool).reshape(len(tn), -1)
+        en = _state_at(tb, tn, en_rows)
+    else:
+        en = np.ones((tb.size, 4), bool)
+    period = float(np.median(np.diff(tb)))
+    changed = (np.abs(np.diff(vx)) > speed_tol) | np.any(en[1:] != en[:-1], axis=1)
+    trans = np.nonzero(changed)[0] + 1  # first sample of each new state
+    k = 0
+    for e in out:
+        if e.get("kind") != "params":
+            continue
+        if "t_logged" in e:  # aligned already
+            k = int(np.searchsorted(trans, np.searchsorted(tb, float(e["t"])) + 1))
+            continue
+        target_v = float(e["speed"]) if "speed" in e else None
+        target_n = np.asarray(e["nes"], bool) if "nes" in e else None
+        if target_v is None and target_n is None:
+            continue
+        found = None
+        for i in range(k, trans.size):
+            j = int(trans[i])
+            if tb[j] > float(e["t"]) + max_offset:
+                break
+            if tb[j] < float(e["t"]) - max_offset:
+                continue
+            if target_v is not None and abs(vx[j] - target_v) > speed_tol:
+                continue
+            if target_n is not None and not np.array_equal(en[j], target_n):
+                continue
+            found = i
+            break
+        if found is None:
+            continue
+        k = found + 1
+        applied = float(tb[trans[found]]) - period  # the cycle that produced the first new sample
+        off = float(e["t"]) - applied
+        e["t_logged"], e["t"] = float(e["t"]), applied
+        for f in out:
+            if f is e or f.get("run") != e.get("run") or f.get("step") != e.get("step") or "t_logged" in f:
+                continue
+            if f.get("kind") == "reset":
+                f["t_logged"] = float(f["t"])
+                f["t"] = min(float(f["t"]) - off, applied)
+            elif f.get("kind") == "kick":
+                f["t_logged"] = float(f["t"])
+                f["t"] = max(float(f["t"]) - off, applied)
+    return out
+
+
+def blocks(t: np.ndarray, gap_factor: float = 1.5) -> list[slice]:
+    """Contiguous runs of samples: a step longer than ``gap_factor`` × the median step (messages
+    lost by the transport) starts a new block."""
+    t = np.asarray(t, dtype=float)
+    if t.size < 2:
+        return [slice(0, t.size)]
+    dt = float(np.median(np.diff(t)))
+    cut = np.nonzero(np.diff(t) > gap_factor * dt)[0] + 1
+    edges = [0, *cut.tolist(), t.size]
+    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+
+
+def window_stats(t: np.ndarray, x: np.ndarray, rule: SegmentRule) -> dict[str, Any]:
+    """Amplitude (Eq. 24, refined peaks), half- and third-window amplitudes, frequency, convergence
+    and sample coverage of one signal over a window. Samples lost in transport (gaps) are not
+    interpolated: peaks are taken within each contiguous block, the frequency from the longest."""
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    out: dict[str, Any] = {"amplitude": 0.0, "amplitude_1": 0.0, "amplitude_2": 0.0, "frequency": 0.0,
+                           "n_peaks": 0, "converged": False, "coverage": 0.0}
     if t.size < 3:
-        return x, 1.0
-    d = np.diff(t)
-    dt = float(np.median(d))
-    if dt <= 0:
-        return x, 1.0
-    if np.max(np.abs(d - dt)) <= 0.01 * dt:
-        return x, dt
-    tu = np.arange(t[0], t[-1], dt)
-    if x.ndim == 1:
-        return np.interp(tu, t, x), dt
-    return np.column_stack([np.interp(tu, t, x[:, j]) for j in range(x.shape[1])]), dt
+        return out
+    dt = float(np.median(np.diff(t)))
+    tp_l, ap_l = [], []
+    longest = slice(0, 0)
+    covered = 0.0
+    for b in blocks(t):
+        if b.stop - b.start > longest.stop - longest.start:
+            longest = b
+        covered += (t[b.stop - 1] - t[b.start]) + dt
+        m, pk = peaks(x[b], rule.refine_peaks)
+        tp_l.append(t[b][m])
+        ap_l.append(pk)
+    tp, ap = np.concatenate(tp_l), np.concatenate(ap_l)
+    span = t[-1] - t[0] + dt
+    out["coverage"] = float(min(1.0, covered / span))
+    if ap.size == 0:
+        out["converged"] = True  # no oscillation at all
+        return out
 
+    def part(k: int, n: int) -> float:
+        lo, hi = t[0] + k * span / n, t[0] + (k + 1) * span / n
+        sel = ap[(tp >= lo) & (tp < hi)]
+        return float(np.mean(sel)) if sel.size else 0.0
 
-def window_stats(t: np.ndarray, x: np.ndarray, rule: SegmentRule) -> dict[str, float]:
-    """Amplitude (Eq. 24, refined), half-window amplitudes, frequency and convergence of one signal."""
-    xu, dt = _uniform(np.asarray(t, float), np.asarray(x, float))
-    n = xu.size
-    a, npk = peak_amplitude(xu, rule.refine_peaks)
-    a1, _ = peak_amplitude(xu[: n // 2], rule.refine_peaks)
-    a2, _ = peak_amplitude(xu[n // 2:], rule.refine_peaks)
-    f = dominant_frequency(xu, dt) if n > 8 and a >= rule.a_eq else 0.0
+    a = float(np.mean(ap))
+    a1, a2 = part(0, 2), part(1, 2)
+    out.update(amplitude=a, amplitude_1=a1, amplitude_2=a2, n_peaks=int(ap.size))
+    xl = x[longest]
+    if a >= rule.a_eq and xl.size > 8 and (xl.size * dt) >= 2.0:
+        out["frequency"] = dominant_frequency(xl, dt)
     hi = max(a1, a2)
     conv = hi < rule.a_eq or abs(a1 - a2) <= rule.rtol_trend * hi
     if not conv:  # fluctuating (thirds not monotone) within rtol: a modulated steady state
-        th = [peak_amplitude(xu[k * n // 3:(k + 1) * n // 3], rule.refine_peaks)[0] for k in range(3)]
+        th = [part(k, 3) for k in range(3)]
         conv = (th[1] - th[0]) * (th[2] - th[1]) < 0 and max(th) <= (1 + rule.rtol) * min(th) and min(th) > 0
-    return {"amplitude": a, "amplitude_1": a1, "amplitude_2": a2, "frequency": f, "n_peaks": npk,
-            "converged": bool(conv)}
+    out["converged"] = bool(conv)
+    return out
 
 
 @dataclass
@@ -298,12 +417,23 @@ def _field(data: Arrays, topic: str, name: str) -> np.ndarray:
     return np.asarray(data[topic][name])
 
 
+def lost_samples(t: np.ndarray) -> int:
+    """Samples missing from a stream of stamps at a constant rate (lost in transport)."""
+    t = np.asarray(t, dtype=float)
+    if t.size < 3:
+        return 0
+    d = np.diff(t)
+    dt = float(np.median(d))
+    return int(np.sum(np.maximum(np.round(d / dt) - 1, 0))) if dt > 0 else 0
+
+
 def analyse_arrays(data: Arrays, rule: SegmentRule | None = None,
                    events: Sequence[Mapping[str, Any]] = ()) -> RecordingAnalysis:
     """Segment a recording by speed and NES state and compute, per segment and wheel, the steady
     amplitude (Eq. 24), the dominant frequency, NES stroke, v_y and yaw-rate amplitudes; then ε
     (Eq. 23) between NES and no-NES segments at the same speed and direction."""
     rule = rule or SegmentRule()
+    events = align_events(events, data, rule.speed_tol, rule.align_window)
     tb = _field(data, TOPIC_BODY, "t").astype(float)
     vx = _field(data, TOPIC_BODY, "v_x").astype(float)
     tw = _field(data, TOPIC_WHEELS, "t").astype(float)
@@ -333,20 +463,21 @@ def analyse_arrays(data: Arrays, rule: SegmentRule | None = None,
         for i, w in enumerate(WHEELS):
             st = window_stats(tw[mw], th[mw, i], rule) if np.count_nonzero(mw) > 8 else \
                 {"amplitude": float("nan"), "amplitude_1": float("nan"), "amplitude_2": float("nan"),
-                 "frequency": float("nan"), "n_peaks": 0, "converged": False}
+                 "frequency": float("nan"), "n_peaks": 0, "converged": False, "coverage": 0.0}
             row[f"amp_{w}"] = st["amplitude"]
             row[f"freq_{w}"] = st["frequency"]
             row[f"conv_{w}"] = st["converged"]
-            conv = conv and st["converged"]
+            row["coverage"] = min(row.get("coverage", 1.0), float(st.get("coverage", 0.0)))
+            conv = conv and bool(st["converged"])
         row["converged"] = conv
         if stroke is not None and nes_t is not None:
             mn = (nes_t >= s.t_measure) & (nes_t <= s.t_end)
             for i, w in enumerate(WHEELS):
-                row[f"stroke_{w}"] = peak_amplitude(stroke[mn, i], rule.refine_peaks)[0] if np.any(mn) else 0.0
+                row[f"stroke_{w}"] = window_stats(nes_t[mn], stroke[mn, i], rule)["amplitude"] if np.any(mn) else 0.0
         mb = (tb >= s.t_measure) & (tb <= s.t_end)
         for name in ("v_y", "yaw_rate"):
             if name in body:
-                row[f"amp_{name}"] = peak_amplitude(np.asarray(body[name], float)[mb], rule.refine_peaks)[0]
+                row[f"amp_{name}"] = window_stats(tb[mb], np.asarray(body[name], float)[mb], rule)["amplitude"]
         row["n_samples"] = int(np.count_nonzero(mw))
         rows.append(row)
     units = {"speed": "m/s", "t_start": "s", "t_measure": "s", "t_end": "s", "amp_v_y": "m/s",
@@ -369,7 +500,8 @@ def analyse_arrays(data: Arrays, rule: SegmentRule | None = None,
             a_ref = q[f"amp_{w}"]
             e[f"eps_{w}"] = r[f"amp_{w}"] / a_ref if a_ref >= rule.a_eq and math.isfinite(a_ref) else float("nan")
         eps_rows.append(e)
-    settings = {"rule": rule.to_dict(), "events": [dict(e) for e in events], "n_segments": len(rows)}
+    settings = {"rule": rule.to_dict(), "events": events, "n_segments": len(rows),
+                "lost_samples": lost_samples(tw)}
     return RecordingAnalysis(seg_table, Table.from_rows(eps_rows, {"speed": "m/s"}), settings)
 
 

@@ -22,6 +22,9 @@ import numpy as np
 
 from shimmy_ros.analysis import plots
 from shimmy_ros.analysis.bifurcation import (
+    DEFAULT_SPEEDS,
+    DEFAULT_THETA0,
+    DEFAULT_VEHICLE_SPEEDS,
     BifurcationDiagram,
     SteadyStateRule,
     VehicleBifurcation,
@@ -35,7 +38,7 @@ from shimmy_ros.core.calibrate import PAPER_BAND_HZ, PAPER_HOPF_SPEEDS, calibrat
 from shimmy_ros.core.params import MU_DEFAULT, WHEELS, Config
 from shimmy_ros.core.stability import hopf_points
 
-PAPER = {
+PAPER: dict[str, Any] = {
     "hopf_speeds": PAPER_HOPF_SPEEDS,  # Sect. 2.3, Fig. 4
     "band_hz": PAPER_BAND_HZ,  # Sect. 2.2
     "eps_min_u20": 0.09,  # Sect. 3.2.1, omega_s ~ 2.4e4, zeta_s = 9
@@ -51,11 +54,11 @@ PAPER = {
 class ReportSettings:
     """Grid sizes of the report's computations (``quick``: a coarse version for tests)."""
 
-    speeds: Sequence[float] = tuple(float(u) for u in np.arange(8.0, 36.01, 1.0))
-    theta0s: Sequence[float] = tuple(float(x) for x in np.logspace(-4, math.log10(0.3), 8))
+    speeds: Sequence[float] = DEFAULT_SPEEDS
+    theta0s: Sequence[float] = DEFAULT_THETA0
     strokes: Sequence[float] = (0.0, 0.005)
     basin_iterations: int = 8
-    vehicle_speeds: Sequence[float] = tuple(float(u) for u in np.arange(10.0, 34.01, 2.0))
+    vehicle_speeds: Sequence[float] = DEFAULT_VEHICLE_SPEEDS
     vehicle_theta0s: Sequence[float] = (1e-3, 0.02)
     omega_s2: Sequence[float] | None = None
     zeta_s: Sequence[float] | None = None
@@ -76,6 +79,11 @@ class Report:
     numbers: dict[str, Any]
     figures: list[Path]
     seconds: float
+
+
+def _band_text(freqs: Sequence[float], band: Sequence[float]) -> str:
+    inside = [band[0] <= f <= band[1] for f in freqs]
+    return "inside" if all(inside) else ("partly outside" if any(inside) else "outside")
 
 
 def _f(x: float | None, fmt: str = ".3g") -> str:
@@ -119,10 +127,11 @@ def _numbers(cfg: Config, diag: BifurcationDiagram, vb: VehicleBifurcation, grid
         n["eps_u20"] = {"speed": u20, "low": float(np.min(e["epsilon"][m])) if np.any(m) else None,
                         "high": float(np.max(e["epsilon"][m])) if np.any(m) else None,
                         "n_solutions": int(np.count_nonzero(m))}
-        low = e["epsilon"] < 0.5
+        low = (e["epsilon"] < 0.5) & (e["kind"] != "equilibrium")
+        n["nes_stabilises"] = [float(x) for x in e["speed"][e["kind"] == "equilibrium"]]
         n["reduction"] = {"low_branch_min": float(1 - np.max(e["epsilon"][low])) if np.any(low) else None,
                           "low_branch_max": float(1 - np.min(e["epsilon"][low])) if np.any(low) else None,
-                          "u20": 1 - n["eps_u20"]["low"] if n["eps_u20"]["low"] is not None else None}
+                          "u20": 1 - n["eps_u20"]["low"] if (n["eps_u20"]["low"] or 1.0) < 0.5 else None}
     co = []
     for u in np.unique(c["speed"]):
         a = diag.amplitudes_at("nes", float(u))
@@ -145,9 +154,18 @@ def _numbers(cfg: Config, diag: BifurcationDiagram, vb: VehicleBifurcation, grid
                      "eps_at_default": float(eps0[i_def, j_def]), "eps_range_low": [
                          float(np.nanmin(eps0[eps0 < 0.5])) if np.any(eps0 < 0.5) else None,
                          float(np.nanmax(eps0[eps0 < 0.5])) if np.any(eps0 < 0.5) else None],
-                     "low_fraction_at_default": float(grid.low_fraction[i_def, j_def])}
+                     "low_fraction_at_default": float(grid.low_fraction[i_def, j_def]),
+                     "best_at_edge": bool(best["omega_s2"] in (float(grid.omega_s2.min()), float(grid.omega_s2.max()))),
+                     "best_at_max_omega": bool(best["omega_s2"] == float(grid.omega_s2.max())),
+                     "low_fraction_by_omega": np.mean(grid.low_fraction, axis=1).tolist()}
     # robustness
-    n["robustness"] = {"delta_k_s": {"tolerance": rob.tolerance("delta_k_s"), "critical": rob.critical("delta_k_s")},
+    crit = rob.critical("delta_k_s")
+    eps_bad = float("nan")
+    if math.isfinite(crit[1]):
+        vv, ee = rob.curve("delta_k_s")
+        eps_bad = float(ee[np.argmin(np.abs(vv - crit[1]))])
+    n["robustness"] = {"delta_k_s": {"tolerance": rob.tolerance("delta_k_s"), "critical": crit,
+                                     "eps_first_bad": eps_bad},
                        "delta_zeta_s": {"tolerance": rob.tolerance("delta_zeta_s")}}
     # vehicle
     r = vb.runs
@@ -188,7 +206,8 @@ def _experiment_section(exp_dir: Path | None) -> tuple[list[str], dict[str, Any]
              f"Experiment `{s['experiment']}`, recording `{s['bag']}` ({s['segments']} segments; transient rule of "
              "`shimmy_ros.analysis.recording`). Amplitudes (Eq. 24) per wheel; the model twin replays the runner's "
              "logged actions on the model directly.", "",
-             "| run | u [m/s] | dir | A_FL | A_FR | A_RL | A_RR [rad] | f_FL [Hz] | converged |", "|---|---|---|---|---|---|---|---|---|"]
+             "| run | u [m/s] | dir | A_FL | A_FR | A_RL | A_RR [rad] | f_FL [Hz] | converged |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for i in range(len(seg["speed"])):
         lines.append(f"| {seg['run'][i]} | {seg['speed'][i]:.1f} | {seg['direction'][i]} | "
                      + " | ".join(_f(seg[f'amp_{w}'][i], '.4f') for w in WHEELS)
@@ -290,7 +309,7 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
           f"({100 * (lo / P['hopf_speeds'][0] - 1):+.0f} %, {100 * (hi / P['hopf_speeds'][1] - 1):+.0f} %): the "
           "least-squares μF_z splits the error between both ends (one parameter cannot fit two speeds). "
           f"The Hopf frequencies ({hs['sws'][0]['frequency']:.2f}–{hs['sws'][-1]['frequency']:.2f} Hz) lie "
-          f"{'inside' if P['band_hz'][0] <= hs['sws'][0]['frequency'] <= P['band_hz'][1] else 'partly outside'} "
+          f"{_band_text([h['frequency'] for h in hs['sws']], P['band_hz'])} "
           "the paper's 5.9–6.2 Hz band, which no μF_z reproduces exactly (model notes). The NES barely moves the "
           "linear stability boundary, as the paper states (Sect. 3.1).", ""]
     lco = n.get("lco", {})
@@ -312,11 +331,13 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
               f"({e20['n_solutions']} coexisting NES solutions); paper ε_min ≈ {P['eps_min_u20']} "
               "(Sect. 3.2.1, ω_s ≈ 2.4e4, ζ_s = 9)."]
     red = n.get("reduction")
-    if red and red.get("u20") is not None:
+    if red and red.get("u20") is not None and red.get("low_branch_min") is not None:
         L += [f"- Amplitude reduction on the low NES solution: {100 * red['u20']:.1f} % at u = 20 m/s, "
               f"{100 * red['low_branch_min']:.1f}–{100 * red['low_branch_max']:.1f} % over the speeds where it "
               f"exists; paper: \"over 90 %\" / \"up to 90 %\". On the high solution the NES is ineffective "
-              "(ε ≈ 1), as in the paper."]
+              "(ε ≈ 1), as in the paper."
+              + (" Where the NES moves the Hopf speed (" + ", ".join(f"{x:g}" for x in n["nes_stabilises"])
+                 + " m/s) the trivial solution itself is stable with NES (ε = 0)." if n.get("nes_stabilises") else "")]
     co = n["coexistence"]
     if co["range"]:
         det = [b for b in co["branches"] if b["detached"]]
@@ -329,12 +350,15 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
         L += [f"- Basin boundary along θ0 (bisection S-1..S-3, Sect. 3.2.3) at {b['speed']:g} m/s: θ0 ≈ "
               f"{b['theta0']:.2g} rad" + ("" if b["found"] else " (not found: one attractor only)") +
               ": a kick larger than this sends the wheel to the high LCO."]
-    L += ["", "Deviation: the model's ε on the low solution is smaller than the paper's 0.09 (the NES works "
-          "better here), and its value fluctuates by about ±10 % with the window because the low response is "
-          "modulated. ε depends on which attractor the initial condition reaches: the paper's single number "
-          "corresponds to the low solution. With the calibrated μF_z the LCO amplitudes and ranges differ from "
-          "Fig. 4 because the unstable speed range is narrower (12.8–29.8 m/s instead of 14–33 m/s shifted).",
-          ""]
+    if e20 and e20["low"] is not None:
+        rel = "smaller than" if e20["low"] < P["eps_min_u20"] else "larger than"
+        L += ["", f"Deviation: the model's ε on the low solution ({e20['low']:.3f}) is {rel} the paper's "
+              f"{P['eps_min_u20']}; the low response is modulated, so its mean |peak| (and ε) fluctuates by about "
+              "±10 % from one window to the next. ε depends on which attractor the initial condition reaches; "
+              "the paper's single number corresponds to the low solution. The LCO's speed range and amplitudes "
+              f"follow the calibrated Hopf speeds ({lo:.2f}–{hi:.2f} m/s instead of the paper's "
+              f"{P['hopf_speeds'][0]:g}–{P['hopf_speeds'][1]:g} m/s), so Fig. 4a is matched in shape, not point by "
+              "point.", ""]
     g = n["nes_grid"]
     b = g["best"]
     L += ["## NES parameters (Sect. 3.2.1, 3.3; Figs. 10-11)", "",
@@ -343,10 +367,13 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
           f"{b['omega_s2']:.3g} (ω_s = {b['omega_s']:.3g}), ζ_s = {b['zeta_s']:g} 1/s. At the default "
           f"(ω_s ≈ 2.4e4, ζ_s = 9): ε = {g['eps_at_default']:.3f}, low-solution fraction "
           f"{g['low_fraction_at_default']:.2f}. Paper: ω_s² ≈ 556e6 with ζ_s = 3.9 (basin) or 12.0 (isola).", "",
-          "Deviation: on this model ε keeps decreasing with stiffer NES springs on the grid (smaller strokes, "
-          "higher effective coupling), while the basin of the low solution shrinks; the paper's optimum "
-          "balances several targets (A_s, A_BOA, isola range) that are not all computed here — the heat map "
-          "of the low-solution fraction is the one-dimensional proxy of A_BOA.", ""]
+          (f"Deviation: the minimum lies at the {'largest' if g['best_at_max_omega'] else 'smallest'} ω_s² of the "
+           "grid (extend the grid with `shimmy nes-study --omega-s2`), not at the paper's 556e6. "
+           if g["best_at_edge"] else "")
+          + f"The low-solution fraction (one-dimensional proxy of the basin size A_BOA) goes from "
+          f"{g['low_fraction_by_omega'][0]:.2f} at the smallest to {g['low_fraction_by_omega'][-1]:.2f} at the "
+          "largest ω_s² (mean over ζ_s): the trade-off between amplitude and basin size the paper optimises "
+          "(Figs. 10-11, targets A_s, A_BOA, isola range; only the first two have analogues here).", ""]
     r = n["robustness"]
     tk = r["delta_k_s"]["tolerance"]
     ck = r["delta_k_s"]["critical"]
@@ -357,8 +384,9 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
           f"δk_s ≈ {P['delta_k_crit']:g} 1/s².",
           f"- Damping uncertainty δζ_s: ε < 0.5 for δζ_s in [{_f(tz[0], 'g')}, {_f(tz[1], 'g')}] 1/s on the "
           f"grid; paper: ({P['delta_zeta_tol'][0]}, {P['delta_zeta_tol'][1]}).",
-          "", "Grid resolution limits these bounds (see `robustness.csv`); between the last good and the first bad "
-          "value the low solution merges with the isola and only the high LCO remains, as the paper describes.", ""]
+          "", "Grid resolution limits these bounds (see `robustness.csv`). Past the critical δk_s the run ends on "
+          f"the high LCO (ε = {_f(r['delta_k_s']['eps_first_bad'], '.2f')} at the first failing value): the low "
+          "solution is lost, which the paper explains by its merging with the isola.", ""]
     v = n["vehicle"]
     L += ["## Full vehicle (Sect. 4.2, Fig. 14-15)", ""]
     if "no_nes" in v and "nes" in v:
@@ -371,7 +399,7 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
               "| with NES | " + " | ".join(f"{c[f'amp_{w}']:.4f}" for w in WHEELS)
               + f" | {c['amp_v_y']:.4f} | {c['amp_yaw_rate']:.4f} | {1e3 * c['stroke_FL']:.2f} / "
               f"{1e3 * c['stroke_RL']:.2f} |"]
-        if "nes_high" in v:
+        if "nes_high" in v and v["nes_high"]["theta0"] != c["theta0"]:
             h = v["nes_high"]
             L += ["| with NES, θ0_FL = " + f"{h['theta0']:g} | " + " | ".join(f"{h[f'amp_{w}']:.4f}" for w in WHEELS)
                   + f" | | | {1e3 * h['stroke_FL']:.2f} / {1e3 * h['stroke_RL']:.2f} |"]
@@ -399,7 +427,8 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
     captions = {"bifurcation_sws.png": "Single-wheel bifurcation diagram (Fig. 4a / 7a)",
                 "epsilon_vs_speed.png": "ε (Eq. 23) vs speed of the coexisting NES solutions",
                 "time_histories.png": "θ and e_y without NES and Cases I-III with NES (Fig. 7b)",
-                "dynamics_sws.png": "Time history, spectrum, Poincaré points, phase plane of the single wheel (Fig. 4c)",
+                "dynamics_sws.png": "Time history, spectrum, Poincaré points, phase plane of the single wheel "
+                                    "(Fig. 4c)",
                 "energy.png": "Mechanical energy and dissipation without/with NES (Fig. 8)",
                 "nes_grid.png": "ε over the NES parameters (Figs. 10-11 analogue)",
                 "robustness.png": "ε vs δζ_s and δk_s (Fig. 12)",

@@ -78,8 +78,8 @@ NODE_SPECS: tuple[ParamSpec, ...] = (
     node_spec("max_real_time_factor", 0.0, "", "fast mode: cap on simulated/wall time (0: no cap)", 0.0, 1e6),
     node_spec("command_timeout", 0.5, "s", "a steering command older than this (simulation time since "
               "reception) is stale: the reference ramps to 0", 0.0, 1e4, lo_open=True),
-    node_spec("steer_limit", 0.35, "rad", "steering commands with |delta_ref| above this are refused", 0.0, 1.0,
-              lo_open=True),
+    node_spec("steer_limit", 0.35, "rad", "steering commands with an absolute reference above this are refused",
+              0.0, 1.0, lo_open=True),
     node_spec("stale_ramp_rate", 0.2, "rad/s", "rate at which a stale reference ramps to 0", 0.0, 100.0,
               lo_open=True),
     node_spec("diagnostics_period", 1.0, "s", "wall-clock period of /diagnostics", 0.0, 60.0, lo_open=True),
@@ -100,7 +100,9 @@ ALL_SPECS = SCHEMA + NODE_SPECS
 # Sensor-like state: reliable, keep-last 10, volatile (the recorder subscribes reliable).
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
-COMMAND_QOS = STATE_QOS
+# Commands: a deeper reader queue, so that a stall of the loop loses none (each is validated).
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
 # /clock: reliable publisher (matches rclpy's best-effort clock subscription and reliable recorders).
 CLOCK_QOS = STATE_QOS
 
@@ -178,7 +180,8 @@ class ChassisSim(Node):
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS, event_callbacks=quiet)
         self._state_pubs = (self.pub_wheels, self.pub_nes, self.pub_body, self.pub_pose, self.pub_twist)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
-        self.create_subscription(SteeringCommand, "/steering/command", self._on_command, COMMAND_QOS)
+        self._cmd_sub = self.create_subscription(SteeringCommand, "/steering/command", self._on_command,
+                                                 COMMAND_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(Kick, "~/kick", self._on_kick)
 
@@ -204,6 +207,7 @@ class ChassisSim(Node):
         self._pub_times: deque[float] = deque(maxlen=4096)
         self._diag_wall = time.monotonic()
         self._diag_sim = 0.0
+        self._diag_cpu = time.process_time()
         self._next_diag = self._diag_wall + st.diagnostics_period
         self._reschedule = True
         self._last_stale = False
@@ -397,7 +401,11 @@ class ChassisSim(Node):
         integ_level = "ERROR" if self._period_recoveries else "OK"
         integ_msg = (f"recovered from a numerical failure: {self.last_failure}" if self._period_recoveries
                      else "integrating")
+        cpu = time.process_time()
+        cpu_frac = (cpu - self._diag_cpu) / wall if wall > 0 else 0.0
+        self._diag_cpu = cpu
         timing: dict[str, Any] = {"mode": st.mode, "real_time_factor": rtf, "cycles": self.cycles,
+                                  "cpu_percent": 100.0 * cpu_frac,
                                   "publish_rate": 1.0 / (st.steps_per_publish * self.cfg.simulation.dt),
                                   "overruns": self.overruns, "resyncs": self.resyncs}
         timing_level, timing_msg = "OK", f"real-time factor {rtf:.3g}"
@@ -440,13 +448,17 @@ class ChassisSim(Node):
     # -- main loops ----------------------------------------------------------------------------
     def subscriber_nodes(self) -> tuple[set[str], bool]:
         """Nodes subscribed to any state topic (graph), and whether every one of those
-        subscriptions is matched by our publisher already."""
+        subscriptions is matched by our publisher already, as well as every steering-command
+        publisher by our subscription. Endpoints whose node is not known yet are not counted."""
         nodes: set[str] = set()
         matched = True
         for pub in self._state_pubs:
             infos = self.get_subscriptions_info_by_topic(pub.topic_name)
-            nodes.update(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
+            nodes.update(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos
+                         if "_UNKNOWN_" not in i.node_name)
             matched = matched and pub.get_subscription_count() >= len(infos)
+        n_cmd = len(self.get_publishers_info_by_topic(self._cmd_sub.topic_name))
+        matched = matched and self._cmd_sub.get_publisher_count() >= n_cmd
         return nodes, matched
 
     def wait_for_subscribers(self, executor: Executor, stop: StopFlag) -> None:
@@ -495,11 +507,15 @@ class ChassisSim(Node):
             cap = self.st.max_real_time_factor
             if cap > 0.0:
                 target = wall0 + (self.sim_time - sim0) / cap
-                while now < target and not stop:
-                    executor.spin_once(timeout_sec=target - now)
-                    now = time.monotonic()
-                next_spin = now + FAST_SPIN_PERIOD
-            elif now >= next_spin:
+                if now - target > MAX_LAG:  # cannot keep the cap: re-anchor instead of bursting
+                    wall0, sim0 = now, self.sim_time
+                    target = now
+                if now < target:
+                    while now < target and not stop:
+                        executor.spin_once(timeout_sec=target - now)
+                        now = time.monotonic()
+                    next_spin = now + FAST_SPIN_PERIOD
+            if now >= next_spin:
                 spin_ready(executor)
                 next_spin = now + FAST_SPIN_PERIOD
             if now >= self._next_diag:
@@ -543,7 +559,7 @@ class ChassisSim(Node):
 # --------------------------------------------------------------------------------------------
 def topics_text() -> str:
     rows = [f"  {name}  ({typ}, reliable, keep-last 10, rate: {rate})" for name, typ, rate in TOPICS]
-    rows.append("  /steering/command  (shimmy_msgs/msg/SteeringCommand, subscribed, reliable, keep-last 10)")
+    rows.append("  /steering/command  (shimmy_msgs/msg/SteeringCommand, subscribed, reliable, keep-last 100)")
     return "\n".join(rows)
 
 

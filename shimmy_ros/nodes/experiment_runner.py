@@ -4,7 +4,8 @@ The schedule comes from :mod:`shimmy_ros.analysis.experiment` (``config/experime
 node runs with ``use_sim_time`` (default true) and follows ``/clock`` from chassis_sim. It waits for
 chassis_sim's services (``/chassis_sim/set_parameters``, ``/chassis_sim/kick``,
 ``/chassis_sim/reset``), for ``/clock``, and for a subscriber on each ``wait_topics`` entry (the
-recorder); then, for every step: optionally ``reset``, sets ``simulation.speed`` and
+recorder), makes one harmless call of each service (a zero kick, an empty parameter set, a reset:
+the first call of a new client can take long), then, for every step: optionally ``reset``, sets ``simulation.speed`` and
 ``nes.enabled`` in one ``rcl_interfaces/srv/SetParameters`` call, kicks, and waits ``dwell`` seconds of
 simulation time. Every action is logged with its simulation time and written, with the experiment,
 to ``schedule_out`` (JSON) at the end — the analysis uses those events to skip transients. The node
@@ -24,7 +25,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -78,9 +78,9 @@ class ExperimentRunner(Node):
         self.wait_topics = [t for t in gp("wait_topics").value if t]
         self.service_timeout = float(gp("service_timeout").value)
         self.start_timeout = float(gp("start_timeout").value)
-        self.cli_params = self.create_client(SetParameters, f"/{target}/set_parameters")
-        self.cli_kick = self.create_client(Kick, f"/{target}/kick")
-        self.cli_reset = self.create_client(Trigger, f"/{target}/reset")
+        self.cli_params: Any = self.create_client(SetParameters, f"/{target}/set_parameters")
+        self.cli_kick: Any = self.create_client(Kick, f"/{target}/kick")
+        self.cli_reset: Any = self.create_client(Trigger, f"/{target}/reset")
         self.events: list[dict[str, Any]] = []
         self.executor_: Executor | None = None
         self.get_logger().info(schedule_text(self.exp))
@@ -120,6 +120,13 @@ class ExperimentRunner(Node):
             self._spin_until(cli.service_is_ready, self.start_timeout, stop, f"service {cli.srv_name}")
             self.get_logger().info(f"service {cli.srv_name} ready ({name})")
         self._spin_until(lambda: self.sim_time() > 0.0, self.start_timeout, stop, "/clock (simulation time)")
+        # The first call of a fresh client can wait for discovery of the reply path (seconds of
+        # simulation time in fast mode): pay that before the first step with harmless calls.
+        t_w = time.monotonic()
+        self._call(self.cli_params, SetParameters.Request(), stop, "set_parameters (warm-up)")
+        self._call(self.cli_kick, Kick.Request(wheel=0, d_steer_angle=0.0, d_steer_rate=0.0), stop, "kick (warm-up)")
+        self._call(self.cli_reset, Trigger.Request(), stop, "reset (warm-up)")
+        self._event("warmup", None, wall_s=time.monotonic() - t_w)
         for topic in self.wait_topics:
             self._spin_until(lambda t=topic: self.count_subscribers(t) > 0, self.start_timeout, stop,
                              f"a subscriber on {topic}")
@@ -139,7 +146,8 @@ class ExperimentRunner(Node):
             ParameterMsg(name="simulation.speed",
                          value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=step.speed)),
             ParameterMsg(name="nes.enabled",
-                         value=ParameterValue(type=ParameterType.PARAMETER_BOOL_ARRAY, bool_array_value=list(step.nes))),
+                         value=ParameterValue(type=ParameterType.PARAMETER_BOOL_ARRAY,
+                                              bool_array_value=list(step.nes))),
         ]
         res = self._call(self.cli_params, req, stop, "set_parameters")
         bad = [r.reason for r in res.results if not r.successful]

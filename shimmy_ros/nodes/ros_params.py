@@ -13,8 +13,10 @@ Two refusals do not come from the core: rclpy itself checks the descriptor befor
 so a value outside the closed ``FloatingPointRange`` is refused with rclpy's reason (``Parameter
 simulation.speed out of range Min: 0.0, Max: 150.0, value: 200.0``), and a read-only parameter
 with ``Trying to set a read-only parameter: <name>.``. Both name the parameter and the value or
-rule. Integers given for floating-point parameters (``speed: 20``, ``ros2 param set ... 20``) are
-converted to floats.
+rule. So that every refusal is logged and counted (``refusals``, ``last_refusal``), the pre-set
+callback, which rclpy runs before its own checks, does the same validation and logs. Integers given
+for floating-point parameters (``speed: 20``, ``ros2 param set ... 20``) are converted to floats
+there.
 
 Start-up: the overrides (params file, ``-p``, command-line options) are validated through the core
 before anything is declared; a bad value, an unknown key (with a "did you mean" hint) or a bad

@@ -36,8 +36,9 @@ from shimmy_ros.nodes.ros_params import NodeParameters, node_spec, overrides_fro
 NODE_NAME = "shimmy_estimator"
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                  durability=DurabilityPolicy.VOLATILE)
-# The input may be fast (1 kHz): a deeper reader queue rides out scheduling hiccups.
-INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+# The input may be fast (1 kHz): a deep reader queue (1 s at 1 kHz) rides out scheduling stalls
+# without losing samples (a lost sample would make the window non-uniform in time).
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 ALARM_NAMES = ("OK", "WARN", "SHIMMY")
 
@@ -50,8 +51,8 @@ NODE_SPECS: tuple[ParamSpec, ...] = (
               lo_open=True),
     node_spec("hysteresis", 0.8, "", "an alarm clears below this fraction of its raise threshold", 0.0, 1.0,
               lo_open=True),
-    node_spec("trend_threshold", 0.05, "1/s", "|growth rate| of ln(peak amplitude) below which the trend is "
-              "steady", 0.0, 100.0),
+    node_spec("trend_threshold", 0.05, "1/s", "growth rate of ln(peak amplitude) below which (in magnitude) the "
+              "trend is steady", 0.0, 100.0),
     node_spec("diagnostics_period", 1.0, "s", "wall-clock period of /diagnostics", 0.0, 60.0, lo_open=True),
 )
 
@@ -184,7 +185,7 @@ class ShimmyEstimatorNode(Node):
 def build_parser() -> argparse.ArgumentParser:
     epilog = (
         "Topics:\n"
-        "  /chassis/wheel_states  (shimmy_msgs/msg/WheelStates, subscribed, reliable, keep-last 100)\n"
+        "  /chassis/wheel_states  (shimmy_msgs/msg/WheelStates, subscribed, reliable, keep-last 1000)\n"
         "  /shimmy/estimate       (shimmy_msgs/msg/ShimmyEstimate, reliable, keep-last 10, rate: publish_rate "
         "of the data time)\n"
         "  /diagnostics           (diagnostic_msgs/msg/DiagnosticArray, every diagnostics_period of wall time)\n"

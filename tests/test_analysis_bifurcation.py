@@ -1,0 +1,125 @@
+"""Model bifurcation diagrams (no ROS): the diagram matches direct single runs, coexisting NES
+solutions at u = 20 m/s, clustering/classification/hysteresis logic, the full vehicle."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from shimmy_ros.analysis.bifurcation import (
+    ChainSpec,
+    SteadyStateRule,
+    classify,
+    cluster_amplitudes,
+    hysteresis_intervals,
+    link_branches,
+    sws_bifurcation,
+    vehicle_bifurcation,
+)
+from shimmy_ros.analysis.tables import Table
+from shimmy_ros.core.integrate import integrate_sws
+from shimmy_ros.core.model import sws_initial, sws_params
+from shimmy_ros.core.params import default_config
+from shimmy_ros.core.signals import amplitude
+
+RULE = SteadyStateRule()  # the documented default: 60 s runs, 20 s window, two 40 s extensions
+SPEEDS = (16.0, 20.0, 24.0)
+
+
+@pytest.fixture(scope="module")
+def diagram():  # type: ignore[no-untyped-def]
+    cfg = default_config()
+    chains = (ChainSpec("up", 1e-3, 0.0, 1e-4), ChainSpec("down", 0.05, 0.0, 0.05))
+    return sws_bifurcation(cfg, SPEEDS, (1e-3, 0.05), (0.0,), chains=chains, rule=RULE, progress=False)
+
+
+def test_diagram_matches_direct_single_runs(diagram) -> None:  # type: ignore[no-untyped-def]
+    """Independent path: integrate_sws history + core.signals.amplitude over the final window."""
+    cfg = default_config()
+    r = diagram.runs
+    for variant, nes in (("no_nes", False), ("nes", True)):
+        for u in SPEEDS:
+            for th in (1e-3, 0.05):
+                m = (r["variant"] == variant) & (r["source"] == "ic") & (r["speed"] == u) & (r["theta0"] == th)
+                assert np.count_nonzero(m) == 1
+                i = int(np.nonzero(m)[0][0])
+                t, h, st = integrate_sws(sws_initial(th, 0.0, 0.0, cfg.nes.l), sws_params(cfg, u, nes),
+                                         cfg.simulation.dt, float(r["t_sim"][i]))
+                a_direct = amplitude(h[t >= t[-1] - RULE.window, 0])
+                assert r["amplitude"][i] == pytest.approx(a_direct, rel=2e-3), (variant, u, th)
+
+
+def test_two_coexisting_solutions_with_nes_at_20(diagram) -> None:  # type: ignore[no-untyped-def]
+    a = diagram.amplitudes_at("nes", 20.0)
+    assert a.size == 2
+    assert 5e-4 < a[0] < 5e-3  # low (modulated) NES solution, ~0.0017 rad
+    assert 0.05 < a[1] < 0.09  # high LCO, ~0.069 rad
+    b = diagram.amplitudes_at("no_nes", 20.0)
+    assert b.size == 1 and b[0] == pytest.approx(0.067, rel=0.03)
+    e = diagram.epsilon()
+    low = e["epsilon"][(e["speed"] == 20.0) & (e["epsilon"] < 0.5)]
+    assert low.size == 1 and 0.01 < low[0] < 0.06  # Eq. 23 on the low solution
+    # the two NES solutions belong to two different branches over the three speeds
+    nes_br = [b for b in diagram.branches if b.variant == "nes" and b.kind != "equilibrium"]
+    assert len(nes_br) == 2 and all(list(b.speeds) == list(SPEEDS) for b in nes_br)
+
+
+def test_continuation_chains_follow_their_branch(diagram) -> None:  # type: ignore[no-untyped-def]
+    r = diagram.runs
+    up = (r["variant"] == "nes") & (r["source"] == "up")
+    down = (r["variant"] == "nes") & (r["source"] == "down")
+    assert np.all(r["amplitude"][up] < 5e-3)  # small start: stays on the low solution
+    assert np.all(r["amplitude"][down] > 0.04)  # large start: stays on the high LCO
+    steps = {RULE.t_step + k * RULE.t_extend for k in range(RULE.max_extend + 1)}
+    assert set(r["t_sim"][up][1:]) <= steps  # carried over (t_step, not t_end), not restarted
+    hy = diagram.hysteresis("nes", rtol=0.5)
+    assert hy == []  # different starts, not an up/down pair: no hysteresis claimed
+
+
+def test_classify_rule() -> None:
+    r = SteadyStateRule()
+    assert classify([1e-7, 1e-8], 1e-7, 0, r)[0] == "equilibrium"
+    assert classify([0.05, 0.0501], 0.0505, 0, r)[:2] == ("periodic", "steady")
+    assert classify([0.0017, 0.00171], 0.0026, 0, r)[0] == "modulated"
+    assert classify([0.01, 0.009], 0.011, 0, r)[:2] == ("transient", "decaying")
+    assert classify([0.01, 0.009, 0.008], 0.009, 0, r)[0] == "transient"  # monotone drift
+    assert classify([0.0017, 0.0019, 0.0017], 0.0026, 0, r)[0] == "modulated"  # fluctuation
+    assert classify([0.05, 0.05], 0.05, 2, r)[0] == "diverged"
+
+
+def test_cluster_and_link() -> None:
+    lab = cluster_amplitudes([0.0017, 0.069, 0.0018, 1e-9, 0.068], ["modulated", "periodic", "modulated",
+                                                                      "equilibrium", "periodic"])
+    assert list(lab) == [1, 2, 1, 0, 2]
+    assert list(cluster_amplitudes([0.01, 0.011], ["transient", "periodic"])) == [-1, 0]
+    ct = Table({"variant": np.array(["nes"] * 5), "speed": np.array([14.0, 16.0, 16.0, 18.0, 20.0]),
+                "amplitude": np.array([0.05, 0.0017, 0.065, 0.07, 0.0016]),
+                "kind": np.array(["periodic", "modulated", "periodic", "periodic", "modulated"])})
+    b = link_branches(ct)
+    assert b[0] == b[2] == b[3]  # the LCO family
+    assert b[1] != b[0] and b[4] != b[1]  # 0.0016 at 20 is not adjacent to 16 (gap at 18): a new branch
+
+
+def test_hysteresis_intervals_on_synthetic_sweeps() -> None:
+    u = np.arange(10.0, 31.0, 2.0)
+    up = np.where((u >= 14) & (u <= 26), 0.06, 0.0)  # jumps up late ...
+    down = np.where((u >= 12) & (u <= 28), 0.06, 0.0)  # ... and down late: two hysteresis loops
+    assert hysteresis_intervals(u, up, down) == [(12.0, 12.0), (28.0, 28.0)]
+    assert hysteresis_intervals(u, up, up * 1.2) == []  # 20 % is within rtol = 0.5
+    down2 = down.copy()
+    down2[5] = np.nan  # a missing value never counts
+    assert hysteresis_intervals(u[::-1], up[::-1], down2[::-1]) == [(12.0, 12.0), (28.0, 28.0)]
+    assert hysteresis_intervals(u, np.full(u.size, 0.0017), np.full(u.size, 0.069)) == [(10.0, 30.0)]
+
+
+def test_vehicle_diagram_front_and_rear() -> None:
+    cfg = default_config()
+    vb = vehicle_bifurcation(cfg, (20.0,), (0.01,), rule=SteadyStateRule(t_end=30.0, window=10.0),
+                             progress=False)
+    r = vb.runs
+    no = int(np.nonzero(r["variant"] == "no_nes")[0][0])
+    assert r["amp_theta_FL"][no] == pytest.approx(0.07, rel=0.08)
+    assert r["amp_theta_RL"][no] == pytest.approx(0.02, rel=0.25)
+    assert r["amp_v_y"][no] > 0.01 and r["amp_yaw_rate"][no] > 0.01
+    nes = int(np.nonzero(r["variant"] == "nes")[0][0])
+    assert r["amp_stroke_FL"][nes] > r["amp_stroke_RL"][nes] > 0  # front NES works harder (Sect. 4.2)

@@ -1,0 +1,119 @@
+"""Real-time pacing of chassis_sim, and the bringup command (start, prefixed output, ordered stop)."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+pytest.importorskip("shimmy_msgs.msg", reason="shimmy_msgs not built (scripts/build_msgs.sh)")
+
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import QoSProfile  # noqa: E402
+from shimmy_msgs.msg import WheelStates  # noqa: E402
+
+from shimmy_ros.nodes.convert import stamp_to_seconds  # noqa: E402
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
+ROOT = Path(__file__).resolve().parents[1]
+ROS_PYTHON = str(ROOT / "scripts" / "ros-python")
+
+
+def test_executables_help() -> None:
+    for mod in ("shimmy_ros.nodes.chassis_sim", "shimmy_ros.nodes.shimmy_estimator",
+                "shimmy_ros.nodes.steer_by_wire", "shimmy_ros.bringup"):
+        r = subprocess.run([ROS_PYTHON, "-m", mod, "--help"], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        assert "usage:" in r.stdout
+    r = subprocess.run([ROS_PYTHON, "-m", "shimmy_ros.nodes.chassis_sim", "--help"], capture_output=True,
+                       text=True, timeout=60)
+    assert "/chassis/wheel_states" in r.stdout and "simulation.speed" in r.stdout and "~/kick" in r.stdout
+
+
+def test_realtime_mode_paces_to_the_wall_clock(ros_env: dict[str, str],
+                                               start_ros_python: Callable[..., object]) -> None:
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = Node("rt_probe", context=ctx)
+    got: list[tuple[float, float]] = []
+    node.create_subscription(WheelStates, "/chassis/wheel_states",
+                             lambda m: got.append((time.monotonic(), stamp_to_seconds(m.header.stamp))),
+                             QoSProfile(depth=100))
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        sim = start_ros_python(["-m", "shimmy_ros.nodes.chassis_sim", "--duration", "3", "--ros-args",
+                                "-p", "wait_for_subscribers:=1"], name="chassis_sim")
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and sim.poll() is None:  # type: ignore[attr-defined]
+            ex.spin_once(timeout_sec=0.05)
+        assert sim.wait(10.0) == 0, sim.output()  # type: ignore[attr-defined]
+        for _ in range(20):
+            ex.spin_once(timeout_sec=0.01)
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    a = np.array(got)
+    assert len(a) == pytest.approx(601, abs=3)  # 3 s at 200 Hz, t = 0 included
+    wall, stamps = a[:, 0] - a[0, 0], a[:, 1] - a[0, 1]
+    assert stamps[-1] == pytest.approx(3.0)
+    # paced: arrival follows the simulation time (the schedule catches up after a stall of the
+    # shared CI cores and re-anchors only beyond 0.25 s)
+    assert np.max(np.abs(wall - stamps)) < 0.25
+    assert wall[-1] == pytest.approx(stamps[-1], rel=0.03)
+    jitter = np.percentile(np.abs(np.diff(wall) - 0.005), 90)
+    assert jitter < 0.004  # loose here; the benchmark reports the real p99
+    assert "real-time factor 1" in sim.output()  # type: ignore[attr-defined]
+
+
+def test_bringup_fast_duration_then_ordered_stop(ros_env: dict[str, str],
+                                                 start_ros_python: Callable[..., object]) -> None:
+    p = start_ros_python(["-m", "shimmy_ros.bringup", "--fast", "--max-rtf", "5", "--duration", "5",
+                          "--start-delay", "0.5"], name="bringup", stop_timeout=30.0)
+    assert p.wait(90.0) == 0, p.output()  # type: ignore[attr-defined]
+    out = p.output()  # type: ignore[attr-defined]
+    for name in ("chassis_sim", "shimmy_estimator", "steer_by_wire"):
+        assert f"[{name:<16}] [INFO]" in out, name  # prefixed output of each node
+        assert f"{name} exited with status 0" in out
+    assert "duration reached: t = 5.0000 s" in out and "chassis_sim finished" in out
+    assert out.index("stopping steer_by_wire") < out.index("stopping shimmy_estimator")
+    assert "subscribers: /shimmy_estimator, /steer_by_wire" in out
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_bringup_stops_everything_on_a_signal(ros_env: dict[str, str], start_ros_python: Callable[..., object],
+                                              sig: int) -> None:
+    p = start_ros_python(["-m", "shimmy_ros.bringup", "--speed", "15", "--start-delay", "0.5"], name="bringup",
+                         stop_timeout=30.0)
+    assert p.wait_for_output("[chassis_sim     ] [INFO]", 60.0), p.output()  # type: ignore[attr-defined]
+    time.sleep(1.0)
+    p.proc.send_signal(sig)  # type: ignore[attr-defined]
+    assert p.wait(30.0) == 0, p.output()  # type: ignore[attr-defined]
+    out = p.output()  # type: ignore[attr-defined]
+    assert f"{signal.Signals(sig).name} received: stopping the suite" in out
+    for name in ("chassis_sim", "shimmy_estimator", "steer_by_wire"):
+        assert f"{name} exited with status 0" in out
+    assert out.index("stopping chassis_sim") < out.index("stopping steer_by_wire")
+    assert "u = 15 m/s" in out and "Traceback" not in out
+
+
+def test_bringup_reports_a_node_that_fails(ros_env: dict[str, str], start_ros_python: Callable[..., object]) -> None:
+    p = start_ros_python(["-m", "shimmy_ros.bringup", "--speed", "-5", "--start-delay", "0.2",
+                          "--no-estimator", "--no-steer-by-wire"], name="bringup")
+    assert p.wait(60.0) == 2, p.output()  # type: ignore[attr-defined]
+    out = p.output()  # type: ignore[attr-defined]
+    assert "simulation.speed = -5.0 is out of range" in out and "ended unexpectedly with status 2" in out
+
+
+if __name__ == "__main__":
+    sys.exit(pytest.main([__file__, "-q"]))
