@@ -221,12 +221,13 @@ def bench_realtime(env: dict[str, str], log: Path, duration: float) -> None:
     dev = np.abs(d - 0.005) * 1e3
     periods = lis.diag_history.get("chassis_sim: timing", [])[:-1]  # the last one is the partial period at exit
     p99s = [float(t["publish_jitter_p99_ms"]) for t in periods if int(t.get("jitter_samples", "0")) > 100]
-    rtfs = [float(t["real_time_factor"]) for t in periods]
+    rtfs = [float(t["real_time_factor"]) for t in periods[1:]]  # the first one includes the start wait
     print(f"   subscriber (arrival times): mean period {d.mean() * 1e3:.3f} ms, jitter p50 {np.percentile(dev, 50):.3f}"
           f" ms, p99 {np.percentile(dev, 99):.3f} ms, max {dev.max():.3f} ms ({d.size} intervals)")
     if p99s:
         print(f"   node (own publish times, per 1 s diagnostics period): jitter p99 median {np.median(p99s):.3f} ms, "
-              f"worst {max(p99s):.3f} ms over {len(p99s)} periods; real-time factor {min(rtfs):.4f}..{max(rtfs):.4f}; "
+              f"worst {max(p99s):.3f} ms over {len(p99s)} periods; real-time factor {min(rtfs, default=0):.4f}.."
+              f"{max(rtfs, default=0):.4f}; "
               f"overruns {periods[-1].get('overruns', '?')}")
         cpus = [float(t["cpu_percent"]) for t in periods[1:]]
         if cpus:

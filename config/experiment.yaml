@@ -6,8 +6,8 @@ default: demo
 experiments:
   demo:
     description: >-
-      Short demo (630 s of simulation time, about 45 s wall): up and down 14 -> 26 -> 14 m/s. NES on with a
-      small kick (0.002 rad: the low, effective NES solution), NES on with a large kick (0.02 rad:
+      Short demo (630 s of simulation time, about 70 s wall at 10x real time): up and down
+      14 -> 26 -> 14 m/s. NES on with a small kick (0.002 rad: the low, effective NES solution), NES on with a large kick (0.02 rad:
       the high LCO that coexists with it), NES off.
     speeds: {start: 14.0, stop: 26.0, step: 4.0, return: true}
     dwell: 30.0          # s per step
@@ -18,7 +18,7 @@ experiments:
       - {name: nes_large_kick, nes: true}
       - {name: no_nes, nes: false}
     reset_between_runs: true
-    sim: {publish_rate: 100.0, max_real_time_factor: 20.0}
+    sim: {publish_rate: 100.0, max_real_time_factor: 10.0}
     parameters:
       simulation: {initial_steer_angle: [0.0, 0.0, 0.0, 0.0]}
   sweep:
@@ -46,6 +46,6 @@ experiments:
       - {name: nes, nes: true, kick: {d_steer_angle: 0.002}}
       - {name: no_nes, nes: false}
     reset_between_runs: true
-    sim: {publish_rate: 100.0, max_real_time_factor: 20.0}
+    sim: {publish_rate: 100.0, max_real_time_factor: 10.0}
     parameters:
       simulation: {initial_steer_angle: [0.0, 0.0, 0.0, 0.0]}

@@ -6,8 +6,9 @@ Output lines are prefixed with the node name. The followers start first and the 
 after ``--start-delay`` seconds, so that they (and the recorder) see its first messages.
 
 Stopping: Ctrl-C or SIGTERM stops the children in order — chassis_sim first (the data source),
-then steer_by_wire and shimmy_estimator, the recorder last so it writes everything it received —
-each with SIGINT, waiting up to ``--stop-timeout`` seconds before SIGKILL. The children run in
+then, after ``--drain`` seconds for the messages in flight, steer_by_wire and shimmy_estimator,
+the recorder last so it writes everything it received — each with SIGINT, waiting up to
+``--stop-timeout`` seconds before SIGKILL. The children run in
 their own process groups, so a Ctrl-C in the terminal reaches them only through this ordered
 shutdown. When chassis_sim ends by itself (``--duration``) the others are stopped the same way and
 the exit status is chassis_sim's; a node that dies makes the whole suite stop with status 1.
@@ -138,13 +139,18 @@ class Suite:
                 return c
         return None
 
-    def stop(self, timeout: float) -> None:
+    def stop(self, timeout: float, drain: float = 0.0) -> None:
+        """SIGINT to each child in STOP_ORDER, waiting for each; ``drain`` s after the simulation
+        (the source) has ended, so that the followers and the recorder take what is in flight."""
         order = sorted(self.children, key=lambda c: self.STOP_ORDER.index(c.name)
                        if c.name in self.STOP_ORDER else len(self.STOP_ORDER))
-        for c in order:
+        for i, c in enumerate(order):
             p = c.proc
             if p is None:
                 continue
+            if i > 0 and order[0].name == "chassis_sim" and drain > 0 and p.poll() is None:
+                time.sleep(drain)
+                drain = 0.0
             if p.poll() is None:
                 self.say("bringup", f"stopping {c.name} (SIGINT)")
                 try:
@@ -194,6 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-steer-by-wire", action="store_true", help="do not start steer_by_wire")
     ap.add_argument("--start-delay", type=float, default=1.5, metavar="S",
                     help="seconds between starting the followers and chassis_sim (default 1.5)")
+    ap.add_argument("--drain", type=float, default=1.0, metavar="S",
+                    help="seconds between the end of chassis_sim and stopping the others (default 1)")
     ap.add_argument("--stop-timeout", type=float, default=10.0, metavar="S",
                     help="seconds to wait for each node after SIGINT before SIGKILL (default 10)")
     ap.add_argument("--log-level", choices=("debug", "info", "warn", "error", "fatal"),
@@ -248,7 +256,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         for s in old:
             signal.signal(s, signal.SIG_IGN)  # the ordered shutdown must not be interrupted
-        suite.stop(args.stop_timeout)
+        suite.stop(args.stop_timeout, args.drain)
         for s, h in old.items():
             signal.signal(s, h)
     if rc == 0 and any(c.killed or c.returncode not in (0, None) for c in suite.children):

@@ -247,12 +247,33 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _delegate(module: str, func: str = "main") -> Callable[[argparse.Namespace], int]:
-    def run(args: argparse.Namespace) -> int:
-        import importlib
+DELEGATED: dict[str, tuple[str, str, str]] = {
+    "recover": ("shimmy_ros.recording.recover", "main", "recover a recording cut off by a crash"),
+    "bifurcation": ("shimmy_ros.analysis.cli", "bifurcation_main", "bifurcation diagrams from the model"),
+    "nes-study": ("shimmy_ros.analysis.cli", "nes_study_main", "NES tuning and robustness maps"),
+    "analyse": ("shimmy_ros.analysis.cli", "analyse_main", "analyse a recording (bag directory or .mcap)"),
+    "report": ("shimmy_ros.analysis.cli", "report_main", "report: the project's numbers next to the paper's"),
+    "run-experiment": ("shimmy_ros.analysis.pipeline", "main",
+                       "run a scripted experiment on the ROS nodes, record it, analyse it"),
+}
+"""Subcommands implemented elsewhere: ``shimmy NAME ARGS...`` calls ``module.func(ARGS)``."""
 
-        mod = importlib.import_module(module)
-        return int(getattr(mod, func)(list(args.rest)) or 0)
+
+def _run_delegated(name: str, rest: Sequence[str]) -> int:
+    import importlib
+
+    module, func, _ = DELEGATED[name]
+    import inspect
+
+    fn = getattr(importlib.import_module(module), func)
+    if "prog" in inspect.signature(fn).parameters:
+        return int(fn(list(rest), prog=f"shimmy {name}") or 0)
+    return int(fn(list(rest)) or 0)
+
+
+def _delegate(module: str, func: str = "main") -> Callable[[argparse.Namespace], int]:
+    def run(args: argparse.Namespace) -> int:  # reached only through build_parser().parse_args
+        return _run_delegated(args.command, args.rest)
 
     return run
 
@@ -265,10 +286,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
     rc = rc or main(["simulate", "--model", "sws", "--nes", "both", "--duration", "40"] + base)
     rc = rc or main(["simulate", "--model", "fvm", "--nes", "both", "--duration", "40"] + base)
     if rc == 0 and not args.no_experiment:
-        import importlib
-
-        pipeline = importlib.import_module("shimmy_ros.analysis.pipeline")
-        rc = int(pipeline.main([]) or 0)
+        rc = _run_delegated("run-experiment", ["--out", args.out])
+    if rc == 0:
+        report_args = ["--out", str(Path(args.out) / "report")]
+        if not args.no_experiment:
+            report_args += ["--experiment", str(Path(args.out) / "demo")]
+        rc = _run_delegated("report", report_args)
+    if rc == 0:
+        print(f"\ndemo done: results in {args.out}/ (report: {args.out}/report/report.md), recordings in bags/")
     return rc
 
 
@@ -321,15 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", default=str(DEFAULT_OUT), help="output folder (default out/)")
     c.set_defaults(func=cmd_simulate)
 
-    for name, module, func, helptext in (
-        ("recover", "shimmy_ros.recording.recover", "main", "recover a recording cut off by a crash"),
-        ("bifurcation", "shimmy_ros.analysis.cli", "bifurcation_main", "bifurcation diagrams from the model"),
-        ("nes-study", "shimmy_ros.analysis.cli", "nes_study_main", "NES tuning and robustness maps"),
-        ("analyse", "shimmy_ros.analysis.cli", "analyse_main", "analyse a recording (bag directory or .mcap)"),
-        ("report", "shimmy_ros.analysis.cli", "report_main", "report: the project's numbers next to the paper's"),
-        ("run-experiment", "shimmy_ros.analysis.pipeline", "main",
-         "run a scripted experiment on the ROS nodes, record it, analyse it"),
-    ):
+    for name, (module, func, helptext) in DELEGATED.items():
         c = sub.add_parser(name, help=helptext, add_help=False)
         c.add_argument("rest", nargs=argparse.REMAINDER)
         c.set_defaults(func=_delegate(module, func))
@@ -343,6 +360,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in DELEGATED:  # their own parsers see every option, --help included
+        try:
+            return _run_delegated(argv[0], argv[1:])
+        except ShimmyError as err:
+            print(f"shimmy {argv[0]}: error: {err}", file=sys.stderr)
+            return 2
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -27,6 +27,7 @@ EXECUTABLES = {
     "steer_by_wire": "shimmy_ros.nodes.steer_by_wire:main",
     "recorder": "shimmy_ros.nodes.recorder:main",
     "bringup": "shimmy_ros.bringup:main",
+    "experiment_runner": "shimmy_ros.nodes.experiment_runner:main",
     "shimmy": "shimmy_ros.cli:main",
 }
 LAUNCH_FILE = ROOT / "launch" / "shimmy.launch.py"

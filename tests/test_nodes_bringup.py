@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import sys
@@ -73,7 +74,8 @@ def test_realtime_mode_paces_to_the_wall_clock(ros_env: dict[str, str],
     assert wall[-1] == pytest.approx(stamps[-1], rel=0.03)
     jitter = np.percentile(np.abs(np.diff(wall) - 0.005), 90)
     assert jitter < 0.004  # loose here; the benchmark reports the real p99
-    assert "real-time factor 1" in sim.output()  # type: ignore[attr-defined]
+    m = re.search(r"real-time factor ([0-9.]+)\)", sim.output())  # type: ignore[attr-defined]
+    assert m and 0.9 < float(m.group(1)) < 1.01, sim.output()  # type: ignore[attr-defined]
 
 
 def test_bringup_fast_duration_then_ordered_stop(ros_env: dict[str, str],

@@ -290,13 +290,17 @@ def test_topics_rates_and_contents(suite: Suite) -> None:
 
 def test_clock_drives_use_sim_time_nodes(suite: Suite) -> None:
     p = suite.probe
-    t_clock = stamp_to_seconds(p.last("/clock").clock)
-    now = p.sim_node.get_clock().now().nanoseconds * 1e-9
-    assert t_clock - 1.0 <= now <= p.sim_time() + 0.5  # follows /clock, not the wall clock
-    w0, s0 = time.monotonic(), now
+
+    def node_clock() -> float:
+        return p.sim_node.get_clock().now().nanoseconds * 1e-9
+
+    c0, s0 = node_clock(), p.sim_time()
     time.sleep(1.0)
-    s1 = p.sim_node.get_clock().now().nanoseconds * 1e-9
-    assert (s1 - s0) / (time.monotonic() - w0) > 0.5 * RTF  # sim time runs RTF x faster
+    c1, s1 = node_clock(), p.sim_time()
+    assert c1 < 1e5  # simulation time (seconds since the start), not the wall clock (~1.7e9)
+    assert s1 - 1.0 <= c1 <= s1 + 0.5  # follows /clock (50 Hz) closely
+    assert s1 > s0 + 0.5  # the simulation ran on (fast mode)
+    assert c1 - c0 == pytest.approx(s1 - s0, abs=0.5)  # and the node's clock with it
     # the estimator runs with use_sim_time: its diagnostics are stamped in simulation time,
     # steer_by_wire's (without) in wall-clock time
     stamps = {}

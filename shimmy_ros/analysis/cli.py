@@ -150,7 +150,8 @@ def nes_study_parser() -> argparse.ArgumentParser:
     p.add_argument("--zeta-s", default="1,2,3.9,6,9,12,18", help="ζ_s = C_NES/m_s [1/s]")
     p.add_argument("--theta0", default="1e-3,3e-3,0.01", help="initial steer angles [rad]")
     p.add_argument("--delta-k", default="0:3000:250", help="δk_s values [1/s²], LO:HI:STEP")
-    p.add_argument("--delta-zeta", default="-5:5:1", help="δζ_s values [1/s], LO:HI:STEP")
+    p.add_argument("--delta-zeta", default="-5:5:1",
+                   help="δζ_s values [1/s], LO:HI:STEP (negative start: write --delta-zeta=-5:5:1)")
     return p
 
 
@@ -212,7 +213,7 @@ def analyse_main(argv: Sequence[str] | None = None) -> int:
             lines.append(f"  {s['run'][i] or '-':>14} u = {s['speed'][i]:5.1f} m/s {s['nes'][i]:>7} "
                          f"{s['direction'][i]:>4}: "
                          + " ".join(f"{w} {s[f'amp_{w}'][i]:.4f}" for w in WHEELS) + " rad, f_FL "
-                         f"{s['freq_FL'][i]:.2f} Hz" + ("" if s["converged"][i] else " (not converged)"))
+                         f"{s['freq_FL'][i]:.2f} Hz" + _unconverged(s, i))
         for h in res.hysteresis():
             lines.append(f"  hysteresis {h['run']} {h['nes']} {h['wheel']}: {h['u_start']:g}–{h['u_end']:g} m/s")
         _emit(a, res.to_dict(), "\n".join(lines))
@@ -222,6 +223,13 @@ def analyse_main(argv: Sequence[str] | None = None) -> int:
 
 
 # --------------------------------------------------------------------------------------------
+def _unconverged(s: Any, i: int) -> str:
+    from shimmy_ros.core.params import WHEELS
+
+    bad = [w for w in WHEELS if not s[f"conv_{w}"][i]]
+    return f" (not converged: {' '.join(bad)})" if bad else ""
+
+
 def report_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="shimmy report", description=(
         "Markdown report (out/report/report.md + PNGs + report.json): the model's Hopf speeds, LCO amplitudes, "

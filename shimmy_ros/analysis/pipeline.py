@@ -72,12 +72,14 @@ class PipelineResult:
         c = self.comparison
         rel = np.abs(c["rel_diff"]) if len(c) else np.zeros(0)
         ok = c["both_converged"] if len(c) else np.zeros(0, bool)
+        same = ok & (rel <= 0.5)  # |Δ| > 50 %: the two landed on different coexisting attractors
         return {"experiment": self.experiment, "out_dir": str(self.out_dir),
                 "bag": None if self.bag is None else str(self.bag),
                 "segments": len(self.analysis.segments), "timing_s": self.timing,
-                "max_rel_diff_recording_vs_model": float(np.max(rel[ok])) if np.any(ok) else None,
-                "median_rel_diff_recording_vs_model": float(np.median(rel[ok])) if np.any(ok) else None,
+                "max_rel_diff_recording_vs_model": float(np.max(rel[same])) if np.any(same) else None,
+                "median_rel_diff_recording_vs_model": float(np.median(rel[same])) if np.any(same) else None,
                 "n_compared": int(np.count_nonzero(ok)),
+                "lost_samples": self.analysis.settings.get("lost_samples", 0),
                 "n_other_attractor": int(np.count_nonzero(ok & (rel > 0.5))),
                 "hysteresis": self.analysis.hysteresis(), "files": [str(f) for f in self.files]}
 
@@ -400,9 +402,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"  {seg['run'][i]:>16} u = {seg['speed'][i]:5.1f} m/s {seg['direction'][i]:>4}: A_θ [rad] {amps}"
                   f"{'  (not converged: ' + ' '.join(bad) + ')' if bad else ''}")
         if s["max_rel_diff_recording_vs_model"] is not None:
-            print(f"recording vs model twin (converged segments): median |Δ| "
+            print(f"recording vs model twin ({s['n_compared']} converged segment-wheel pairs): median |Δ| "
                   f"{100 * s['median_rel_diff_recording_vs_model']:.2f} %, "
-                  f"max {100 * s['max_rel_diff_recording_vs_model']:.2f} %")
+                  f"max {100 * s['max_rel_diff_recording_vs_model']:.2f} %"
+                  + (f"; {s['n_other_attractor']} pairs on another coexisting attractor (|Δ| > 50 %)"
+                     if s["n_other_attractor"] else ""))
+        if s["lost_samples"]:
+            print(f"warning: {s['lost_samples']} wheel-state samples were lost in transport (the recorder fell "
+                  "behind); windows with gaps are analysed block by block (column 'coverage')")
         print("timing [s]: " + ", ".join(f"{k} {v:.1f}" for k, v in s["timing_s"].items()))
     return 0
 

@@ -169,7 +169,7 @@ def segment_by_speed(t: np.ndarray, v_x: np.ndarray, nes_t: np.ndarray | None = 
         labels = np.full(t.size, "unknown")
     # an event acts on the first sample after it (the sample at its own time is the old state)
     ev_t = np.array([float(e["t"]) for e in events])
-    ev_idx = np.searchsorted(t, ev_t, side="right")
+    ev_idx = np.searchsorted(t, ev_t + 1e-6, side="right")  # 1 µs: stamps are sums of float steps
     reset_idx = {int(i) for i, e in zip(ev_idx, events, strict=True) if e.get("kind") == "reset"}
     disturbs = np.array([e.get("kind") in DISTURBING_EVENTS for e in events], dtype=bool)
     raw: list[tuple[int, int]] = []
@@ -277,7 +277,8 @@ def align_events(events: Sequence[Mapping[str, Any]], data: Arrays, speed_tol: f
         if found is None:
             continue
         k = found + 1
-        applied = float(tb[trans[found]]) - period  # the cycle that produced the first new sample
+        j = int(trans[found])  # the cycle that produced the first new sample started at the previous one
+        applied = float(tb[j - 1]) if tb[j] - tb[j - 1] <= 1.5 * period else float(tb[j]) - period
         off = float(e["t"]) - applied
         e["t_logged"], e["t"] = float(e["t"]), applied
         for f in out:

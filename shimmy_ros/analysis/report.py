@@ -32,7 +32,7 @@ from shimmy_ros.analysis.bifurcation import (
     vehicle_bifurcation,
 )
 from shimmy_ros.analysis.nes_study import NesGrid, Robustness, nes_grid, robustness
-from shimmy_ros.analysis.tables import write_json
+from shimmy_ros.analysis.tables import Table, write_json
 from shimmy_ros.analysis.timeseries import paper_cases, vehicle_history
 from shimmy_ros.core.calibrate import PAPER_BAND_HZ, PAPER_HOPF_SPEEDS, calibrate
 from shimmy_ros.core.params import MU_DEFAULT, WHEELS, Config
@@ -196,6 +196,18 @@ def _numbers(cfg: Config, diag: BifurcationDiagram, vb: VehicleBifurcation, grid
     return n
 
 
+def _recording_points(exp_dir: Path | None) -> Table | None:
+    """Front-left amplitudes of a recorded experiment's segments, to draw on the SWS diagram."""
+    if exp_dir is None or not (exp_dir / "analysis.json").exists():
+        return None
+    seg = json.loads((exp_dir / "analysis.json").read_text())["segments"]["columns"]
+    m = [i for i, v in enumerate(seg["nes"]) if v in ("nes", "no_nes") and seg["conv_FL"][i]]
+    return Table({"speed": np.array([seg["speed"][i] for i in m], float),
+                  "amplitude": np.array([seg["amp_FL"][i] for i in m], float),
+                  "variant": np.array([seg["nes"][i] for i in m]),
+                  "direction": np.array([seg["direction"][i] for i in m])})
+
+
 def _experiment_section(exp_dir: Path | None) -> tuple[list[str], dict[str, Any] | None]:
     if exp_dir is None or not (exp_dir / "summary.json").exists():
         return [], None
@@ -206,17 +218,20 @@ def _experiment_section(exp_dir: Path | None) -> tuple[list[str], dict[str, Any]
              f"Experiment `{s['experiment']}`, recording `{s['bag']}` ({s['segments']} segments; transient rule of "
              "`shimmy_ros.analysis.recording`). Amplitudes (Eq. 24) per wheel; the model twin replays the runner's "
              "logged actions on the model directly.", "",
-             "| run | u [m/s] | dir | A_FL | A_FR | A_RL | A_RR [rad] | f_FL [Hz] | converged |",
+             "| run | u [m/s] | dir | A_FL | A_FR | A_RL | A_RR [rad] | f_FL [Hz] | converged FL FR RL RR |",
              "|---|---|---|---|---|---|---|---|---|"]
     for i in range(len(seg["speed"])):
         lines.append(f"| {seg['run'][i]} | {seg['speed'][i]:.1f} | {seg['direction'][i]} | "
                      + " | ".join(_f(seg[f'amp_{w}'][i], '.4f') for w in WHEELS)
-                     + f" | {_f(seg['freq_FL'][i], '.2f')} | {'yes' if seg['converged'][i] else 'no'} |")
+                     + f" | {_f(seg['freq_FL'][i], '.2f')} | "
+                     + " ".join("y" if seg[f"conv_{w}"][i] else "n" for w in WHEELS) + " |")
     if s.get("median_rel_diff_recording_vs_model") is not None:
         lines += ["", f"Recording vs model twin over {s.get('n_compared', '?')} converged (segment, wheel) pairs: "
                   f"median |Δ| {100 * s['median_rel_diff_recording_vs_model']:.2f} %, max "
-                  f"{100 * s['max_rel_diff_recording_vs_model']:.2f} %; "
-                  f"{s.get('n_other_attractor', 0)} pairs on another attractor (|Δ| > 50 %)."]
+                  f"{100 * s['max_rel_diff_recording_vs_model']:.2f} % on the same attractor; "
+                  f"{s.get('n_other_attractor', 0)} pairs on another coexisting attractor (|Δ| > 50 %: near a "
+                  f"basin boundary the exact time of a kick decides); {s.get('lost_samples', 0)} samples lost in "
+                  "transport."]
     for png in ("recording.png", "amplitudes.png"):
         if (exp_dir / png).exists():
             lines += ["", f"![{png}]({(exp_dir / png).resolve()})"]
@@ -244,7 +259,8 @@ def build_report(cfg: Config, out_dir: str | Path = "out/report", settings: Repo
     vh = [vehicle_history(cfg, 20.0, (0.01, 0, 0, 0), False, st.t_history),
           vehicle_history(cfg, 20.0, (0.001, 0, 0, 0), True, st.t_history, label="with NES, u = 20 m/s, θ0 = 1e-3"),
           vehicle_history(cfg, 20.0, (0.01, 0, 0, 0), True, st.t_history, label="with NES, u = 20 m/s, θ0 = 1e-2")]
-    figs = [plots.plot_sws_bifurcation(diag, out / "bifurcation_sws.png"),
+    rec_points = _recording_points(Path(experiment_dir) if experiment_dir else None)
+    figs = [plots.plot_sws_bifurcation(diag, out / "bifurcation_sws.png", recording_points=rec_points),
             plots.plot_epsilon_vs_speed(diag, out / "epsilon_vs_speed.png"),
             plots.plot_time_histories([cases["I_no_nes"], cases["I"], cases["II"], cases["III"]],
                                       out / "time_histories.png"),
@@ -424,7 +440,8 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
               "shimmy on the low solution, and the high solution coexists (large initial disturbance)."]
     L += [""]
     L += ["## Figures", ""]
-    captions = {"bifurcation_sws.png": "Single-wheel bifurcation diagram (Fig. 4a / 7a)",
+    captions = {"bifurcation_sws.png": "Single-wheel bifurcation diagram (Fig. 4a / 7a); stars: converged "
+                                       "front-left amplitudes of the recorded experiment (full vehicle)",
                 "epsilon_vs_speed.png": "ε (Eq. 23) vs speed of the coexisting NES solutions",
                 "time_histories.png": "θ and e_y without NES and Cases I-III with NES (Fig. 7b)",
                 "dynamics_sws.png": "Time history, spectrum, Poincaré points, phase plane of the single wheel "

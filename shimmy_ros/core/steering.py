@@ -231,6 +231,7 @@ class SteeringController:
             shaped = raw
             cutoff = 0.0
         ref = np.clip(shaped, -p.max_steer, p.max_steer)
+        ref[np.abs(ref) < 1e-12] = 0.0  # no denormal tails of the filter on the wire
         return SteeringOutput(ref, raw, r_d, cutoff, f_s)
 
 

@@ -39,6 +39,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.context import Context
+from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import Executor
 from rclpy.node import Node
@@ -97,8 +98,11 @@ NODE_SPECS: tuple[ParamSpec, ...] = (
 )
 ALL_SPECS = SCHEMA + NODE_SPECS
 
-# Sensor-like state: reliable, keep-last 10, volatile (the recorder subscribes reliable).
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+# Sensor-like state: reliable, keep-last 100, volatile. Reliable so that the recorder (which
+# subscribes reliable) gets every message; a reliable writer can only resend what is still in its
+# history, so the history is deeper than the usual 10: a subscriber may stall for 100 messages
+# (0.5 s at 200 Hz in real time) without a loss. Best-effort subscribers (viewers) match too.
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 # Commands: a deeper reader queue, so that a stall of the loop loses none (each is validated).
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
@@ -117,6 +121,7 @@ TOPICS = (
 )
 MAX_LAG = 0.25  # s behind schedule before a real-time resync
 FAST_SPIN_PERIOD = 2e-3  # s of wall time between executor passes in fast mode
+WAIT_SETTLE = 0.5  # s the wait_for_subscribers condition must hold before the start
 
 
 @dataclass(frozen=True)
@@ -468,11 +473,18 @@ class ChassisSim(Node):
         self.get_logger().info(f"waiting for {n} subscriber nodes on the state topics "
                                f"(at most {self.st.wait_timeout:g} s)")
         deadline = time.monotonic() + self.st.wait_timeout
+        since: float | None = None
         while not stop and rclpy.ok():
             nodes, matched = self.subscriber_nodes()
+            now = time.monotonic()
             if len(nodes) >= n and matched:
-                self.get_logger().info(f"subscribers: {', '.join(sorted(nodes))}")
-                break
+                # hold for WAIT_SETTLE: a recorder subscribes to the topics one after the other
+                since = now if since is None else since
+                if now - since >= WAIT_SETTLE:
+                    self.get_logger().info(f"subscribers: {', '.join(sorted(nodes))}")
+                    break
+            else:
+                since = None
             if time.monotonic() > deadline:
                 self.get_logger().warning(
                     f"only {len(nodes)} of {n} subscriber nodes ({', '.join(sorted(nodes)) or 'none'}) after "
@@ -493,7 +505,20 @@ class ChassisSim(Node):
             f"cycles in {wall:.3f} s wall (real-time factor {rtf:.4g}), {self.overruns} overruns, "
             f"{self.recoveries} recoveries, {self.gate.refused} refused commands")
         self.publish_diagnostics(time.monotonic())
+        self.flush()
         return 0
+
+    def flush(self, timeout: float = 2.0) -> bool:
+        """Wait until every reliable subscriber acknowledged what was published (so that the last
+        messages are not lost when the node goes away); False after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        ok = True
+        for pub in (*self._state_pubs, self.pub_clock, self.pub_diag):
+            left = max(deadline - time.monotonic(), 0.0)
+            ok = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
+        if not ok:
+            self.get_logger().warning(f"not every subscriber acknowledged the last messages within {timeout:g} s")
+        return ok
 
     def _run_fast(self, executor: Executor, stop: StopFlag) -> None:
         next_spin = 0.0
@@ -558,7 +583,7 @@ class ChassisSim(Node):
 
 # --------------------------------------------------------------------------------------------
 def topics_text() -> str:
-    rows = [f"  {name}  ({typ}, reliable, keep-last 10, rate: {rate})" for name, typ, rate in TOPICS]
+    rows = [f"  {name}  ({typ}, reliable, keep-last 100, rate: {rate})" for name, typ, rate in TOPICS]
     rows.append("  /steering/command  (shimmy_msgs/msg/SteeringCommand, subscribed, reliable, keep-last 100)")
     return "\n".join(rows)
 

@@ -38,6 +38,10 @@ from shimmy_ros.nodes.ros_params import NodeParameters, node_spec, overrides_fro
 NODE_NAME = "steer_by_wire"
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                  durability=DurabilityPolicy.VOLATILE)
+# body states come at the chassis' publish rate (x the real-time factor in fast mode): a deeper
+# reader queue so that a stall does not skip a control period
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
 _D = SteeringLawParams()
 _V = default_config().vehicle
 
@@ -122,7 +126,7 @@ class SteerByWire(Node):
         self.ctl = SteeringController(self.v["law"], rate=self.v["rate"])
         self.pub = self.create_publisher(SteeringCommand, "/steering/command", QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS)
-        self.create_subscription(BodyState, "/chassis/body_state", self._on_body, QOS)
+        self.create_subscription(BodyState, "/chassis/body_state", self._on_body, INPUT_QOS)
         self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, QOS)
         self.create_subscription(ShimmyEstimate, "/shimmy/estimate", self._on_estimate, QOS)
         self._diag_timer = self.create_timer(self.v["diagnostics_period"], self._diagnostics,
@@ -214,7 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
         "  /shimmy/estimate    (shimmy_msgs/msg/ShimmyEstimate, subscribed)\n"
         "  /steering/command   (shimmy_msgs/msg/SteeringCommand, published at `rate` of body-state time)\n"
         "  /diagnostics        (diagnostic_msgs/msg/DiagnosticArray, every diagnostics_period of wall time)\n"
-        "All reliable, keep-last 10.\n"
+        "All reliable, keep-last 10 (body_state subscribed with keep-last 200).\n"
         "\nParameters:\n" + parameter_table(NODE_SPECS)
     )
     ap = argparse.ArgumentParser(prog=NODE_NAME, description="Steer-by-wire controller (ROS 2 node): "
