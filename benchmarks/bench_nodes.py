@@ -110,7 +110,7 @@ class Listener:
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
-        from rclpy.qos import QoSProfile
+        from rclpy.qos import HistoryPolicy, QoSProfile
 
         self.rclpy = rclpy
         self.ctx = Context()
@@ -121,7 +121,7 @@ class Listener:
         self.diag: dict[str, dict[str, str]] = {}
         self.diag_history: dict[str, list[dict[str, str]]] = {}
         for name, typ in topics.items():
-            self.node.create_subscription(typ, name, self._cb(name, raw), QoSProfile(depth=1000), raw=raw)
+            self.node.create_subscription(typ, name, self._cb(name, raw), QoSProfile(history=HistoryPolicy.KEEP_ALL), raw=raw)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, QoSProfile(depth=100))
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
@@ -183,7 +183,7 @@ def bench_fast(env: dict[str, str], log: Path, duration: float) -> None:
         got = {k.rsplit("/", 1)[-1]: len(v) for k, v in lis.arrivals.items()}
         frac = min(got.values()) / n
         print(f"   (b) one subscriber of every topic: real-time factor {node_rtf(sim.output()):6.1f}x   "
-              f"(subscriber got {frac * 100:.0f}% of the {n} messages per topic; keep-last 1000, raw)")
+              f"(subscriber got {frac * 100:.0f}% of the {n} messages per topic; keep-all, raw)")
     finally:
         lis.close()
 

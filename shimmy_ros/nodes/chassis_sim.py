@@ -98,11 +98,11 @@ NODE_SPECS: tuple[ParamSpec, ...] = (
 )
 ALL_SPECS = SCHEMA + NODE_SPECS
 
-# Sensor-like state: reliable, keep-last 100, volatile. Reliable so that the recorder (which
-# subscribes reliable) gets every message; a reliable writer can only resend what is still in its
-# history, so the history is deeper than the usual 10: a subscriber may stall for 100 messages
-# (0.5 s at 200 Hz in real time) without a loss. Best-effort subscribers (viewers) match too.
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+# Sensor-like state: reliable, keep-all, volatile. Reliable so that the recorder gets every
+# message; keep-all so that a reliable writer never drops a sample a slow reader has not yet
+# acknowledged: in fast mode, keep-all reliable subscribers (the recorder) pace the simulation
+# instead of losing messages. Best-effort and keep-last subscribers (viewers) match too.
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 # Commands: a deeper reader queue, so that a stall of the loop loses none (each is validated).
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
@@ -190,13 +190,7 @@ class ChassisSim(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(Kick, "~/kick", self._on_kick)
 
-        self.msg_wheels = WheelStates()
-        self.msg_nes = NesStates()
-        self.msg_body = BodyState()
-        self.msg_pose = PoseStamped()
-        self.msg_twist = TwistStamped()
-        self.msg_clock = Clock()
-        self._set_frames()
+        self.encoder = convert.StateEncoder(self.st.world_frame, self.st.body_frame)
 
         # statistics
         self.cycles = 0
@@ -227,12 +221,6 @@ class ChassisSim(Node):
         probe.advance_steps(1)
         fvm_outputs(probe.x, probe.p, self._fy, self._fnes)
         self.get_logger().debug(f"kernels ready in {time.perf_counter() - t0:.2f} s")
-
-    def _set_frames(self) -> None:
-        for m in (self.msg_wheels, self.msg_nes, self.msg_twist):
-            m.header.frame_id = self.st.body_frame
-        self.msg_body.header.frame_id = self.st.world_frame
-        self.msg_pose.header.frame_id = self.st.world_frame
 
     def _summary(self) -> str:
         cfg, st = self.cfg, self.st
@@ -375,18 +363,17 @@ class ChassisSim(Node):
             self._recover(StepStatus.NONFINITE, "in the outputs")
             fvm_outputs(x, p, self._fy, self._fnes)
         u = float(p[P_U])
-        stamp = convert.seconds_to_stamp(t)
-        self.pub_wheels.publish(convert.fill_wheel_states(self.msg_wheels, stamp, x, self._fy,
-                                                          p[P_DREF4:P_DREF4 + 4]))
+        # hand-written CDR (convert.StateEncoder): publishing bytes skips building message objects
+        b = self.encoder.encode(t, x, self._fy, p[P_DREF4:P_DREF4 + 4], self.cfg.nes.l, self._fnes,
+                                self.nes_enabled(), u)
+        self.pub_wheels.publish(b["wheels"])
         self._pub_times.append(time.monotonic())
-        self.pub_nes.publish(convert.fill_nes_states(self.msg_nes, stamp, x, self.cfg.nes.l, self._fnes,
-                                                     self.nes_enabled()))
-        self.pub_body.publish(convert.fill_body_state(self.msg_body, stamp, x, u))
-        self.pub_pose.publish(convert.fill_pose(self.msg_pose, stamp, x))
-        self.pub_twist.publish(convert.fill_twist(self.msg_twist, stamp, x, u))
+        self.pub_nes.publish(b["nes"])
+        self.pub_body.publish(b["body"])
+        self.pub_pose.publish(b["pose"])
+        self.pub_twist.publish(b["twist"])
         if s.steps % self.st.steps_per_clock < self.st.steps_per_publish:
-            self.msg_clock.clock = stamp
-            self.pub_clock.publish(self.msg_clock)
+            self.pub_clock.publish(b["clock"])
 
     # -- diagnostics ---------------------------------------------------------------------------
     def jitter(self) -> tuple[float, float, int]:

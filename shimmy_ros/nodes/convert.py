@@ -10,6 +10,7 @@ publish); the ``*_from_msg`` functions return plain numpy arrays.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, NamedTuple
 
@@ -122,6 +123,56 @@ def fill_twist(msg: TwistStamped, t: float | Time, x: np.ndarray, u: float) -> T
     msg.twist.linear.y = float(x[I_VY])
     msg.twist.angular.z = float(x[I_WZ])
     return msg
+
+
+# --- chassis state -> serialized CDR (the simulation's fast path) -----------------------------
+_CDR_LE = b"\x00\x01\x00\x00"  # encapsulation: CDR, little endian
+_STAMP = struct.Struct("<iI")
+
+
+def _header_tail(frame_id: str) -> bytes:
+    """CDR of ``std_msgs/Header.frame_id`` plus the padding that aligns the following float64."""
+    raw = frame_id.encode() + b"\x00"
+    body = struct.pack("<I", len(raw)) + raw
+    pad = (-(8 + len(body))) % 8  # offsets count from the end of the encapsulation header
+    return body + b"\x00" * pad
+
+
+class StateEncoder:
+    """Serializes the chassis state straight into CDR bytes for ``Publisher.publish(bytes)``.
+
+    Byte-for-byte the layout rclpy's own serializer produces for WheelStates, NesStates,
+    BodyState, PoseStamped, TwistStamped and rosgraph_msgs/Clock (tests/test_nodes_logic.py
+    deserializes every one with rclpy and compares field by field). It skips building Python
+    message objects, which is most of the cost of publishing at 200 Hz in fast mode.
+    """
+
+    def __init__(self, world_frame: str, body_frame: str) -> None:
+        self.world_tail = _header_tail(world_frame)
+        self.body_tail = _header_tail(body_frame)
+
+    @staticmethod
+    def _stamp(t: float) -> bytes:
+        ns = int(round(t * 1e9))
+        return _STAMP.pack(ns // 1_000_000_000, ns % 1_000_000_000)
+
+    def encode(self, t: float, x: np.ndarray, lateral_force: np.ndarray, steer_reference: np.ndarray,
+               nes_l: float, nes_force: np.ndarray, enabled: Sequence[bool], u: float) -> dict[str, bytes]:
+        """Bytes per message kind: wheels, nes, body, pose, twist, clock."""
+        st = self._stamp(t)
+        wb = _CDR_LE + st + self.body_tail
+        ww = _CDR_LE + st + self.world_tail
+        ey, eyd = nes_stroke(x, nes_l)
+        psi = float(x[I_PSI])
+        return {
+            "wheels": wb + np.concatenate((x[THETA], x[THETA_RATE], x[ALPHA], lateral_force,
+                                           steer_reference)).tobytes(),
+            "nes": wb + np.concatenate((ey, eyd, nes_force)).tobytes() + bytes(bool(e) for e in enabled),
+            "body": ww + struct.pack("<6d", u, x[I_VY], x[I_WZ], x[I_X], x[I_Y], psi),
+            "pose": ww + struct.pack("<7d", x[I_X], x[I_Y], 0.0, *yaw_to_quaternion(psi)),
+            "twist": wb + struct.pack("<6d", u, x[I_VY], 0.0, 0.0, 0.0, x[I_WZ]),
+            "clock": _CDR_LE + st,
+        }
 
 
 # --- messages -> arrays -----------------------------------------------------------------------

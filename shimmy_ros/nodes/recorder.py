@@ -85,7 +85,7 @@ class RecorderConfig:
     max_bag_duration: float = 0.0
     chunk_size: int = DEFAULT_CHUNK_SIZE
     compression: str = "none"
-    qos_depth: int = 1000
+    qos_depth: int = 0
     poll_period: float = 0.5
     diagnostics_period: float = 1.0
     msgdef_paths: tuple[str, ...] = ()
@@ -120,8 +120,9 @@ _DESCRIPTIONS: dict[str, tuple[str, Any]] = {
     ),
     "compression": ("MCAP chunk compression: none (rosbag2's default), zstd or lz4", None),
     "qos_depth": (
-        "History depth (keep-last) of the recording subscriptions [messages]",
-        IntegerRange(from_value=1, to_value=1_000_000, step=0),
+        "History of the recording subscriptions: 0 = keep-all (default; with chassis_sim's keep-all "
+        "reliable publishers the simulation is paced by the recorder and nothing is lost), N = keep-last N",
+        IntegerRange(from_value=0, to_value=1_000_000, step=0),
     ),
     "poll_period": (
         "Period of the graph poll that finds new topics and publishers [s] (steady clock)",
@@ -204,7 +205,11 @@ def subscription_qos(infos: Sequence[TopicEndpointInfo], depth: int) -> tuple[Qo
             f"mixed durability: {n_tl} transient-local and {len(infos) - n_tl} other publishers; "
             "subscribed volatile, so messages published before the recorder started are not recorded"
         )
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability, durability=durability)
+    if depth <= 0:  # keep-all: a reliable publisher that also keeps all is paced by the recorder, never lost
+        qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=reliability, durability=durability)
+    else:
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
+                         durability=durability)
     return qos, notes
 
 
