@@ -121,7 +121,8 @@ class Listener:
         self.diag: dict[str, dict[str, str]] = {}
         self.diag_history: dict[str, list[dict[str, str]]] = {}
         for name, typ in topics.items():
-            self.node.create_subscription(typ, name, self._cb(name, raw), QoSProfile(history=HistoryPolicy.KEEP_ALL), raw=raw)
+            keep_all = QoSProfile(history=HistoryPolicy.KEEP_ALL)
+            self.node.create_subscription(typ, name, self._cb(name, raw), keep_all, raw=raw)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, QoSProfile(depth=100))
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
