@@ -42,36 +42,36 @@ def main() -> None:
     print(f"machine: {os.cpu_count()} CPUs; numba threads: {os.environ.get('NUMBA_NUM_THREADS', 'default')}")
 
     # --- 1. full vehicle -------------------------------------------------------------------
+    # Three starts at u = 20 m/s (inside the unstable band), 10 s each: near equilibrium (the
+    # default 1 mrad), a kick of 10 mrad (shimmy develops: the headline figure) and 50 mrad
+    # (large start). RK45's step count grows as the oscillation grows, RK4's is fixed.
     p = md.fvm_params(cfg, u)
-    x0 = md.fvm_initial(cfg)
-    x0[5] = 0.01
-    T_rk4 = 5.0 if args.quick else 20.0
-    t_rk4 = best_of(lambda: integrate_fvm(x0, p, 5e-4, T_rk4, record_dt=5e-3), 3) / T_rk4
-    T_ivp = 0.5 if args.quick else 2.0
+    T = 3.0 if args.quick else 10.0
     f_ref = ref.fvm_rhs(cfg, u)
-
     buf = np.zeros(25)
 
     def f_compiled(_t: float, x: np.ndarray) -> np.ndarray:
-        out = buf
-        md.fvm_rhs(x, p, out)
-        return out.copy()
+        md.fvm_rhs(x, p, buf)
+        return buf.copy()
 
-    t0 = time.perf_counter()
-    sol = ref.solve_reference(f_ref, x0, T_ivp)
-    t_ivp_ref = (time.perf_counter() - t0) / T_ivp
-    t0 = time.perf_counter()
-    sol2 = ref.solve_reference(f_compiled, x0, T_ivp)
-    t_ivp_cmp = (time.perf_counter() - t0) / T_ivp
-    print("\n[1] full vehicle, 4 NES, 25 states, u = 20 m/s")
-    print(f"  RK4 0.5 ms (numba):                  {t_rk4 * 1e3:9.3f} ms wall per simulated s "
-          f"(real-time factor {1 / t_rk4:,.0f}x)")
-    print(f"  solve_ivp RK45, numpy RHS:           {t_ivp_ref * 1e3:9.1f} ms wall per simulated s "
-          f"({sol.nfev} RHS calls in {T_ivp:g} s)")
-    print(f"  solve_ivp RK45, compiled RHS:        {t_ivp_cmp * 1e3:9.1f} ms wall per simulated s "
-          f"({sol2.nfev} RHS calls)")
-    print(f"  ratio vs numpy-RHS solve_ivp:        {t_ivp_ref / t_rk4:9.1f}x  (target >= 40x)")
-    print(f"  ratio vs compiled-RHS solve_ivp:     {t_ivp_cmp / t_rk4:9.1f}x")
+    print(f"\n[1] full vehicle, 4 NES, 25 states, u = {u:g} m/s, {T:g} s simulated per run")
+    print(f"  {'start theta0_FL':>16} {'RK4 0.5 ms':>12} {'RK45 numpy RHS':>16} {'RK45 compiled RHS':>18} "
+          f"{'ratio':>7} {'ratio (compiled)':>17}")
+    for th in (0.001, 0.01, 0.05):
+        x0 = md.fvm_initial(cfg)
+        x0[5] = th
+        x0[8] = cfg.nes.l * th
+        t_rk4 = best_of(lambda x0=x0: integrate_fvm(x0, p, 5e-4, T, record_dt=5e-3), 3) / T
+        t0 = time.perf_counter()
+        sol = ref.solve_reference(f_ref, x0, T)
+        t_ivp_ref = (time.perf_counter() - t0) / T
+        t0 = time.perf_counter()
+        ref.solve_reference(f_compiled, x0, T)
+        t_ivp_cmp = (time.perf_counter() - t0) / T
+        mark = "  <- headline (target >= 40x)" if th == 0.01 else ""
+        print(f"  {th:>12g} rad {t_rk4 * 1e3:9.3f} ms {t_ivp_ref * 1e3:13.1f} ms {t_ivp_cmp * 1e3:15.1f} ms "
+              f"{t_ivp_ref / t_rk4:6.1f}x {t_ivp_cmp / t_rk4:16.1f}x{mark}   ({sol.nfev} RHS calls)")
+    print("  (wall ms per simulated second; RK4 real-time factor = 1000 / its figure)")
 
     # --- 2. batched single wheel ------------------------------------------------------------
     N = 1000
