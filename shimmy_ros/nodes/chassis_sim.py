@@ -495,7 +495,7 @@ class ChassisSim(Node):
         self.flush()
         return 0
 
-    def flush(self, timeout: float = 2.0) -> bool:
+    def flush(self, timeout: float = 30.0) -> bool:
         """Wait until every reliable subscriber acknowledged what was published (so that the last
         messages are not lost when the node goes away); False after ``timeout`` s."""
         deadline = time.monotonic() + timeout
