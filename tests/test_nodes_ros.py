@@ -300,7 +300,9 @@ def test_clock_drives_use_sim_time_nodes(suite: Suite) -> None:
     assert c1 < 1e5  # simulation time (seconds since the start), not the wall clock (~1.7e9)
     assert s1 - 1.0 <= c1 <= s1 + 0.5  # follows /clock (50 Hz) closely
     assert s1 > s0 + 0.5  # the simulation ran on (fast mode)
-    assert c1 - c0 == pytest.approx(s1 - s0, abs=0.5)  # and the node's clock with it
+    # and the node's clock with it (its /clock subscription is best-effort, depth 1: it may trail the
+    # state topics by a few /clock periods on a loaded machine; the wall clock would give 1.0 here)
+    assert c1 - c0 == pytest.approx(s1 - s0, abs=max(0.5, 0.25 * (s1 - s0)))
     # the estimator runs with use_sim_time: its diagnostics are stamped in simulation time,
     # steer_by_wire's (without) in wall-clock time
     stamps = {}
