@@ -202,7 +202,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("simulation.initial_steer_angle", (0.001, 0.0, 0.0, 0.0), "rad",
               "initial steer angle theta(0) per wheel (FL, FR, RL, RR); small values reach the "
               "low-amplitude NES branch, large ones (>~0.01) the high LCO", -1.0, 1.0, kind="float4"),
-    _f("simulation.divergence_limit", 1.5, "rad", "|theta| above which a run is declared diverged",
+    _f("simulation.divergence_limit", 1.5, "rad", "abs(theta) above which a run is declared diverged",
        hi=100.0),
 )
 
