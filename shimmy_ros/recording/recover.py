@@ -291,17 +291,22 @@ def recover_file(
         channel_map: dict[int, int] = {}
         written = 0
 
+        def ensure_channel(schema: Schema | None, channel: Channel) -> None:
+            """Register the channel (and its schema) in the new file once."""
+            if channel.id in channel_map:
+                return
+            sid = 0
+            if schema is not None:
+                if schema.id not in schema_map:
+                    schema_map[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+                sid = schema_map[schema.id]
+            channel_map[channel.id] = writer.register_channel(
+                channel.topic, channel.message_encoding, sid, dict(channel.metadata)
+            )
+
         def on_message(schema: Schema | None, channel: Channel, msg: Message) -> None:
             nonlocal written
-            if channel.id not in channel_map:
-                sid = 0
-                if schema is not None:
-                    if schema.id not in schema_map:
-                        schema_map[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
-                    sid = schema_map[schema.id]
-                channel_map[channel.id] = writer.register_channel(
-                    channel.topic, channel.message_encoding, sid, dict(channel.metadata)
-                )
+            ensure_channel(schema, channel)
             writer.add_message(
                 channel_map[channel.id],
                 log_time=msg.log_time,
@@ -314,18 +319,10 @@ def recover_file(
         rep = scan(src, on_message)
         # Channels that had no message still belong in the file (their topic was recorded).
         for channel in rep.channels.values():
-            if channel.id not in channel_map:
-                schema = rep.schemas.get(channel.schema_id)
-                if channel.schema_id and schema is None:
-                    continue
-                sid = 0
-                if schema is not None:
-                    if schema.id not in schema_map:
-                        schema_map[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
-                    sid = schema_map[schema.id]
-                channel_map[channel.id] = writer.register_channel(
-                    channel.topic, channel.message_encoding, sid, dict(channel.metadata)
-                )
+            schema = rep.schemas.get(channel.schema_id)
+            if channel.schema_id and schema is None:
+                continue
+            ensure_channel(schema, channel)
         for m in rep.metadata:
             writer.add_metadata(m.name, dict(m.metadata))
         for a in rep.attachments:
