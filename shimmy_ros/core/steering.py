@@ -6,7 +6,13 @@ Steering law (:class:`SteeringController`), evaluated at a fixed rate ``rate`` [
 1. Yaw-rate demand ``r_d``: from ``/cmd_vel`` (``angular.z``) in mode ``yaw_rate``; in mode
    ``lane_keeping`` from the lateral offset ``Y`` and heading ``ψ`` of the body, holding ``Y = 0``:
    ``ψ_d = −atan(Y / (T_la·u))``, ``r_d = k_ψ (ψ_d − ψ)`` (look-ahead time ``T_la``, heading gain
-   ``k_ψ``; linearised this is ``Ÿ + k_ψ Ẏ + (k_ψ/T_la) Y = 0``). Clamped to ``±max_yaw_rate``.
+   ``k_ψ``; linearised this is ``Ÿ + k_ψ Ẏ + (k_ψ/T_la) Y = 0``). Clamped to ``±max_yaw_rate``
+   and then to the **friction limit** ``|r_d| ≤ friction_fraction · μ g / u``: in a steady turn the
+   lateral acceleration is ``u·r``, and the tyres can give at most ``μ g`` (the Magic Formula's
+   peak ``μF_z`` on every wheel, :func:`shimmy_ros.core.validity.lateral_acceleration_limit`); a
+   larger demand makes the body slide. ``μ`` is ``friction_mu`` (default: the model's ``tyre.mu``
+   times the Magic Formula peak factor, 1 for the default tyre), ``friction_fraction`` 0.8 keeps a
+   margin for the transient and the feedback.
 2. Feedforward (kinematic bicycle with optional understeer gradient ``K_us``, rear angle
    ``δ_r = c·δ_f`` with ``c = rear_ratio``; ``c < 0`` counter-steers):
    ``δ_f,ff = g_ff (L/(u(1−c)) + K_us u/(1−c)) r_d``, ``L = l_f + l_r``. With the default
@@ -40,8 +46,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from shimmy_ros.core.params import default_config
+from shimmy_ros.core.validity import friction_coefficient
+
 ALARM_OK, ALARM_WARN, ALARM_SHIMMY = 0, 1, 2
 MODES = ("yaw_rate", "lane_keeping")
+_FRICTION_MU = friction_coefficient(default_config())
 
 
 # --------------------------------------------------------------------------------------------
@@ -62,6 +72,9 @@ class SteeringLawParams:
     ackermann: bool = True
     max_steer: float = 0.2  # rad
     max_yaw_rate: float = 0.5  # rad/s
+    friction_mu: float = _FRICTION_MU  # peak tyre-road friction coefficient of the friction limit
+    friction_fraction: float = 0.8  # u |r_d| <= friction_fraction * friction_mu * gravity
+    gravity: float = 9.81  # m/s^2
     min_speed: float = 1.0  # m/s: below it the law uses this speed (no division by ~0)
     lane_lookahead_time: float = 1.0  # s
     lane_heading_gain: float = 2.0  # 1/s
@@ -77,6 +90,10 @@ class SteeringLawParams:
     @property
     def wheelbase(self) -> float:
         return self.l_f + self.l_r
+
+    def friction_yaw_rate(self, u: float) -> float:
+        """Largest yaw-rate demand the tyres carry at speed ``u``: ``fraction · μ g / max(|u|, min_speed)``."""
+        return self.friction_fraction * self.friction_mu * self.gravity / max(abs(u), self.min_speed)
 
 
 def lane_keeping_yaw_rate(y: float, heading: float, u: float, p: SteeringLawParams) -> float:
@@ -184,6 +201,9 @@ class SteeringOutput:
     yaw_rate_demand: float  # rad/s
     cutoff: float  # Hz (0 when the filter is off)
     shimmy_frequency: float  # Hz
+    clamped: bool = False  # the demand was above max_yaw_rate
+    friction_limited: bool = False  # the demand was above the friction limit (after the clamp)
+    yaw_rate_limit: float = math.inf  # friction limit at this speed [rad/s]
 
 
 @dataclass
@@ -217,7 +237,11 @@ class SteeringController:
             r_d = lane_keeping_yaw_rate(y, heading, u, p)
         else:
             r_d = yaw_rate_command
+        clamped = abs(r_d) > p.max_yaw_rate
         r_d = min(max(r_d, -p.max_yaw_rate), p.max_yaw_rate)
+        r_lim = p.friction_yaw_rate(u)
+        friction_limited = abs(r_d) > r_lim
+        r_d = min(max(r_d, -r_lim), r_lim)
         ff_f, fb_f, ff_r, fb_r = axle_angles(r_d, yaw_rate, u, p)
         ff = wheel_angles(ff_f, ff_r, p)
         total = wheel_angles(ff_f + fb_f, ff_r + fb_r, p)
@@ -232,7 +256,7 @@ class SteeringController:
             cutoff = 0.0
         ref = np.clip(shaped, -p.max_steer, p.max_steer)
         ref[np.abs(ref) < 1e-12] = 0.0  # no denormal tails of the filter on the wire
-        return SteeringOutput(ref, raw, r_d, cutoff, f_s)
+        return SteeringOutput(ref, raw, r_d, cutoff, f_s, clamped, friction_limited, r_lim)
 
 
 # --------------------------------------------------------------------------------------------
