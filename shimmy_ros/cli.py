@@ -138,7 +138,7 @@ def cmd_stability(args: argparse.Namespace) -> int:
         chart_model = models[0]
         with _progress(len(yv), "stability chart") as bar:
             chart = st.stability_chart(cfg, xk, xv, yk, yv, chart_model, progress=bar.update)
-        from shimmy_ros.core.plotting import plot_stability_chart
+        from shimmy_ros.analysis.model_plots import plot_stability_chart
 
         png = plot_stability_chart(chart, out / "stability_chart.png")
         (out / "stability_chart.json").write_text(json.dumps(chart.to_dict()))
@@ -167,10 +167,11 @@ class _progress:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    from shimmy_ros.analysis.model_plots import plot_time_history
     from shimmy_ros.core import model as md
     from shimmy_ros.core import signals
     from shimmy_ros.core.integrate import integrate_fvm, integrate_sws
-    from shimmy_ros.core.plotting import plot_time_history
+    from shimmy_ros.core.vehicle import initial_state, state_views
 
     cfg = _cfg(args)
     u = cfg.simulation.speed
@@ -196,20 +197,18 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             cols = {"t": t, "steer_angle": h[:, 0], "steer_rate": h[:, 1], "slip_angle": h[:, 2],
                     "nes_stroke": strokes["wheel"]}
         else:
-            x0 = md.fvm_initial(cfg)
-            if args.theta0 is not None:
-                x0[md.WHEEL_OFFSET] = args.theta0
-                x0[md.WHEEL_OFFSET + 3] = cfg.nes.l * args.theta0
+            th_init = cfg.simulation.initial_steer_angle
+            x0 = initial_state(cfg, th_init if args.theta0 is None else (args.theta0, *th_init[1:]))
             en = cfg.nes.enabled if nes else (False,) * 4
             t, h, status = integrate_fvm(x0, md.fvm_params(cfg, u, en), dt, T, args.record_dt,
                                          cfg.simulation.divergence_limit)
+            sv = state_views(h, cfg.nes.l)
             thetas, strokes = {}, {}
-            cols = {"t": t, "v_y": h[:, 0], "yaw_rate": h[:, 1], "x": h[:, 2], "y": h[:, 3], "heading": h[:, 4]}
+            cols = {"t": t, "v_y": sv.v_y, "yaw_rate": sv.yaw_rate, "x": sv.x, "y": sv.y, "heading": sv.heading}
             for i, wn in enumerate(("FL", "FR", "RL", "RR")):
-                k = md.WHEEL_OFFSET + 5 * i
-                thetas[wn] = h[:, k]
-                strokes[wn] = h[:, k + 3] - cfg.nes.l * h[:, k]
-                cols[f"{wn}.steer_angle"] = h[:, k]
+                thetas[wn] = sv.steer_angle[:, i]
+                strokes[wn] = sv.nes_stroke[:, i]
+                cols[f"{wn}.steer_angle"] = thetas[wn]
                 cols[f"{wn}.nes_stroke"] = strokes[wn]
         steady = t >= t[-1] - window
         run: dict[str, Any] = {"status": ["ok", "non-finite", "diverged"][status], "wheels": {}}
@@ -218,9 +217,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             run["wheels"][wn] = {"amplitude_rad": est.amplitude, "frequency_hz": est.frequency,
                                  "max_stroke_m": float(np.max(np.abs(strokes[wn][steady]))) if nes else 0.0}
         if args.model == "fvm":
-            run["body"] = {"v_y_amplitude": signals.amplitude(h[steady, 0]),
-                           "yaw_rate_amplitude": signals.amplitude(h[steady, 1]),
-                           "final_lateral_offset_m": float(h[-1, 3])}
+            run["body"] = {"v_y_amplitude": signals.amplitude(cols["v_y"][steady]),
+                           "yaw_rate_amplitude": signals.amplitude(cols["yaw_rate"][steady]),
+                           "final_lateral_offset_m": float(cols["y"][-1])}
         csv = out / f"simulate_{args.model}_{name}.csv"
         np.savetxt(csv, np.column_stack(list(cols.values())), delimiter=",", header=",".join(cols),
                    comments="")

@@ -64,13 +64,15 @@ from typing import Any
 import numpy as np
 
 from shimmy_ros.analysis.errors import AnalysisError
+from shimmy_ros.analysis.progress import progress_bar
 from shimmy_ros.analysis.tables import Table, write_json
 from shimmy_ros.core.integrate import OK, batch_sws, integrate_fvm
-from shimmy_ros.core.model import N_SWS, WHEEL_OFFSET, fvm_initial, fvm_params, sws_initial, sws_params
+from shimmy_ros.core.model import N_SWS, fvm_params, sws_initial, sws_params
 from shimmy_ros.core.params import WHEELS, Config
 from shimmy_ros.core.signals import amplitude as peak_amplitude
 from shimmy_ros.core.signals import dominant_frequency
 from shimmy_ros.core.stability import hopf_points
+from shimmy_ros.core.vehicle import initial_state, state_views
 
 FloatSeq = Sequence[float] | np.ndarray
 """A sequence of floats or a 1-D numpy array."""
@@ -79,24 +81,7 @@ KINDS = ("equilibrium", "periodic", "modulated", "transient", "diverged")
 STEADY_KINDS = ("equilibrium", "periodic", "modulated")
 
 
-def _progress(total: int, desc: str, enabled: bool) -> Any:
-    """tqdm bar on stderr (a no-op object when disabled or tqdm is missing)."""
-    if enabled:
-        try:
-            from tqdm import tqdm
-
-            return tqdm(total=total, desc=desc, unit="step", leave=False, dynamic_ncols=True)
-        except ImportError:  # pragma: no cover
-            pass
-
-    class _Null:
-        def update(self, n: int = 1) -> None:
-            pass
-
-        def close(self) -> None:
-            pass
-
-    return _Null()
+_progress = progress_bar  # kept for callers that have not moved to analysis.progress yet
 
 
 @dataclass(frozen=True)
@@ -715,13 +700,13 @@ VEHICLE_UNITS = {**{f"theta_{w}": "rad" for w in WHEELS}, "v_y": "m/s", "yaw_rat
 
 def vehicle_signals(states: np.ndarray, l: float) -> dict[str, np.ndarray]:
     """Named signals of an FVM history (n, 25): θ per wheel, v_y, ω_z, NES stroke e_y = y − lθ."""
+    v = state_views(states, l)
     out: dict[str, np.ndarray] = {}
     for i, w in enumerate(WHEELS):
-        k = WHEEL_OFFSET + 5 * i
-        out[f"theta_{w}"] = states[:, k]
-        out[f"stroke_{w}"] = states[:, k + 3] - l * states[:, k]
-    out["v_y"] = states[:, 0]
-    out["yaw_rate"] = states[:, 1]
+        out[f"theta_{w}"] = v.steer_angle[:, i]
+        out[f"stroke_{w}"] = v.nes_stroke[:, i]
+    out["v_y"] = v.v_y
+    out["yaw_rate"] = v.yaw_rate
     return out
 
 
@@ -761,8 +746,7 @@ def vehicle_bifurcation(cfg: Config, speeds: FloatSeq = DEFAULT_VEHICLE_SPEEDS,
     for v, u, th in combos:
         init = [0.0, 0.0, 0.0, 0.0]
         init[wheel] = th
-        c = cfg.replace(**{"simulation.initial_steer_angle": tuple(init)})
-        x0 = fvm_initial(c)
+        x0 = initial_state(cfg, init)
         p = fvm_params(cfg, u, (v == "nes",) * 4)
         t, h, st = integrate_fvm(x0, p, dt, rule.t_end, record_dt, cfg.simulation.divergence_limit)
         sig = vehicle_signals(h, l)

@@ -23,9 +23,9 @@ entries override the experiment's. Each step of a run: reset the state (first st
 ``reset_between_runs``), set ``simulation.speed`` and ``nes.enabled``, kick (every step, or only
 the first when ``every_step: false``; ``d_steer_angle: 0`` disables it), then dwell.
 
-:func:`simulate_offline` runs the same schedule on the model directly (the chassis_sim's
-integrator, no ROS) and returns arrays in the layout of a recording: the *model twin* of an
-experiment, which the tests compare with a real recording.
+:func:`simulate_offline` runs the same schedule on the model directly (chassis_sim's
+:class:`~shimmy_ros.core.vehicle.VehicleSim`, no ROS) and returns arrays in the layout of a
+recording: the *model twin* of an experiment, which the tests compare with a real recording.
 """
 
 from __future__ import annotations
@@ -40,9 +40,9 @@ import numpy as np
 import yaml
 
 from shimmy_ros.analysis.errors import ExperimentError
-from shimmy_ros.core.integrate import StepStatus, VehicleStepper
-from shimmy_ros.core.model import P_NESON4, P_U, WHEEL_OFFSET, fvm_initial, fvm_outputs, fvm_params
+from shimmy_ros.core.errors import KickRefused
 from shimmy_ros.core.params import WHEELS, Config
+from shimmy_ros.core.vehicle import VehicleSim
 
 DEFAULT_FILE = Path(__file__).resolve().parents[2] / "config" / "experiment.yaml"
 
@@ -272,17 +272,16 @@ def schedule_events(exp: Experiment) -> list[dict[str, Any]]:
 
 def simulate_offline(cfg: Config, exp: Experiment, events: Sequence[Mapping[str, Any]] | None = None,
                      progress: bool = False) -> tuple[dict[str, dict[str, np.ndarray]], list[dict[str, Any]]]:
-    """Run the experiment on the full-vehicle model (chassis_sim's fixed-step RK4) and sample the
+    """Run the experiment on the full-vehicle model (chassis_sim's VehicleSim, fixed-step RK4) and sample the
     states at ``exp.publish_rate`` in the layout of a recording; returns (arrays, events).
 
     ``events`` (the runner's log of a real run: kinds ``reset``, ``params``, ``kick``, ``done``,
     simulation time ``t``) are replayed at their times rounded to the publish period — the model twin
-    of that recording; without them the ideal schedule (:func:`schedule_events`) is run. Mirrors
-    chassis_sim: a reset puts the state to ``fvm_initial(cfg)`` (time continues), setting
-    ``nes.enabled`` locks/unlocks a wheel's NES at zero stroke, a kick adds to θ and θ' with the
-    NES mass moving with the wheel frame (stroke unchanged); the simulation starts at t = 0 from
+    of that recording; without them the ideal schedule (:func:`schedule_events`) is run. It drives
+    the same :class:`~shimmy_ros.core.vehicle.VehicleSim` as chassis_sim (reset, parameter swap with
+    NES locking/unlocking, kick, recovery policy); the simulation starts at t = 0 from
     ``fvm_initial(cfg)`` at ``cfg.simulation.speed``."""
-    from shimmy_ros.analysis.bifurcation import _progress
+    from shimmy_ros.analysis.progress import progress_bar
 
     cfg = cfg.replace(**dict(exp.parameters)) if exp.parameters else cfg
     ev = [dict(e) for e in (events if events is not None else schedule_events(exp))]
@@ -290,52 +289,39 @@ def simulate_offline(cfg: Config, exp: Experiment, events: Sequence[Mapping[str,
     dt = cfg.simulation.dt
     spp = max(1, round(1.0 / (exp.publish_rate * dt)))
     period = spp * dt
-    stepper = VehicleStepper(fvm_initial(cfg), fvm_params(cfg), dt, cfg.simulation.divergence_limit)
-    l = cfg.nes.l
+    vehicle = VehicleSim(cfg)
     rec: dict[str, list[Any]] = {k: [] for k in ("t", "th", "thd", "al", "fy", "st", "std", "fn", "en", "body")}
-    fy = np.zeros(4)
-    fn = np.zeros(4)
 
     def sample() -> None:
-        x = stepper.x
-        fvm_outputs(x, stepper.p, fy, fn)
-        ks = [WHEEL_OFFSET + 5 * i for i in range(4)]
-        rec["t"].append(stepper.time)
-        rec["th"].append([x[k] for k in ks])
-        rec["thd"].append([x[k + 1] for k in ks])
-        rec["al"].append([x[k + 2] for k in ks])
+        fy, fn = vehicle.outputs()
+        rec["t"].append(vehicle.time)
+        rec["th"].append(vehicle.steer_angle.copy())
+        rec["thd"].append(vehicle.steer_rate.copy())
+        rec["al"].append(vehicle.slip_angle.copy())
         rec["fy"].append(fy.copy())
-        rec["st"].append([x[k + 3] - l * x[k] for k in ks])
-        rec["std"].append([x[k + 4] - l * x[k + 1] for k in ks])
+        rec["st"].append(vehicle.nes_stroke)
+        rec["std"].append(vehicle.nes_stroke_rate)
         rec["fn"].append(fn.copy())
-        rec["en"].append([stepper.p[P_NESON4 + i] > 0.5 for i in range(4)])
-        rec["body"].append([float(stepper.p[P_U]), x[0], x[1], x[2], x[3], x[4]])
+        rec["en"].append(vehicle.nes_enabled)
+        rec["body"].append([vehicle.speed, vehicle.v_y, vehicle.yaw_rate, *vehicle.position, vehicle.heading])
 
     def apply(e: Mapping[str, Any]) -> None:
         kind = e.get("kind")
         if kind == "reset":
-            stepper.x[:] = fvm_initial(cfg)
-            stepper.status = StepStatus.OK
+            vehicle.reset()
         elif kind == "params":
-            p_new = fvm_params(cfg, float(e["speed"]))
-            old_on = stepper.p[P_NESON4:P_NESON4 + 4].copy()
-            p_new[P_NESON4:P_NESON4 + 4] = old_on
-            stepper.p[:] = p_new
-            for i, on in enumerate(e["nes"]):
-                if (old_on[i] > 0.5) != bool(on):
-                    stepper.set_nes_enabled(i, bool(on))
+            vehicle.apply_config(cfg.replace(**{"simulation.speed": float(e["speed"]),
+                                                "nes.enabled": tuple(bool(on) for on in e["nes"])}))
         elif kind == "kick":
-            k = WHEEL_OFFSET + 5 * int(e["wheel"])
-            da, dr = float(e["d_steer_angle"]), float(e["d_steer_rate"])
-            stepper.x[k] += da
-            stepper.x[k + 1] += dr
-            stepper.x[k + 3] += l * da
-            stepper.x[k + 4] += l * dr
+            try:
+                vehicle.kick(int(e["wheel"]), float(e["d_steer_angle"]), float(e["d_steer_rate"]))
+            except KickRefused:
+                pass  # chassis_sim refuses it the same way: the state is unchanged
 
     t_end = max(float(e["t"]) for e in ev) if ev else 0.0
     n_total = int(round(t_end / period))
     cycle_of = [int(round(float(e["t"]) / period)) for e in ev]
-    bar = _progress(n_total, f"model twin {exp.name}", progress)
+    bar = progress_bar(n_total, f"model twin {exp.name}", progress)
     sample()
     j = 0
     for c in range(n_total + 1):
@@ -344,10 +330,7 @@ def simulate_offline(cfg: Config, exp: Experiment, events: Sequence[Mapping[str,
             j += 1
         if c == n_total:
             break
-        st = stepper.advance_steps(spp)
-        if st != StepStatus.OK:  # as chassis_sim: restart from the initial state
-            stepper.x[:] = fvm_initial(cfg)
-            stepper.status = StepStatus.OK
+        vehicle.advance(spp)  # as chassis_sim: a numerical failure restarts from the initial state
         sample()
         if c % 1000 == 0:
             bar.update(min(1000, n_total - c))

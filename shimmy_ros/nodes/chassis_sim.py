@@ -27,7 +27,6 @@ initial state at the same simulation time.
 from __future__ import annotations
 
 import argparse
-import math
 import time
 from collections import deque
 from collections.abc import Mapping, Sequence
@@ -42,7 +41,6 @@ from rclpy.context import Context
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import Executor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -50,20 +48,19 @@ from shimmy_msgs.msg import BodyState, NesStates, SteeringCommand, WheelStates
 from shimmy_msgs.srv import Kick
 from std_srvs.srv import Trigger
 
-from shimmy_ros.core.errors import ConfigError
-from shimmy_ros.core.integrate import StepStatus, VehicleStepper
-from shimmy_ros.core.model import P_DREF4, P_NESON4, P_U, WHEEL_OFFSET, fvm_initial, fvm_outputs, fvm_params
+from shimmy_ros.core.errors import ConfigError, KickRefused
+from shimmy_ros.core.integrate import VehicleStepper
 from shimmy_ros.core.params import SCHEMA, SPEC, WHEELS, Config, ParamSpec, default_config
 from shimmy_ros.core.steering import CommandGate
+from shimmy_ros.core.vehicle import VehicleSim
 from shimmy_ros.nodes import convert
-from shimmy_ros.nodes.ros_params import (
+from shimmy_ros.nodes.lifecycle import StopFlag, run_node, spin_ready
+from shimmy_ros.nodes.parameters import (
     NodeParameters,
-    StopFlag,
+    ParameterNode,
     node_spec,
     overrides_from_args,
     parameter_table,
-    run_node,
-    spin_ready,
 )
 
 NODE_NAME = "chassis_sim"
@@ -159,17 +156,14 @@ def build(values: Mapping[str, Any]) -> tuple[Config, SimSettings]:
     return cfg, SimSettings(steps_per_publish=spp, steps_per_clock=spc, **node)
 
 
-class ChassisSim(Node):
+class ChassisSim(ParameterNode):
     def __init__(self, overrides: Sequence[Parameter] = (), context: Context | None = None) -> None:
-        super().__init__(NODE_NAME, parameter_overrides=list(overrides), context=context)
+        super().__init__(NODE_NAME, parameter_overrides=overrides, context=context)
         self.params = NodeParameters(self, ALL_SPECS, build, self._on_change)
         self.cfg, self.st = self.params.declare()
         cfg, st = self.cfg, self.st
-        self.stepper = VehicleStepper(fvm_initial(cfg), fvm_params(cfg), cfg.simulation.dt,
-                                      cfg.simulation.divergence_limit)
+        self.vehicle = VehicleSim(cfg)  # state, kick, reset, parameter swap, recovery (core)
         self.gate = CommandGate(st.steer_limit, st.command_timeout, st.stale_ramp_rate)
-        self._fy = np.zeros(4)
-        self._fnes = np.zeros(4)
         self._warm_up()
 
         # The hot publishers get no QoS-event handlers: each one would add two entities to every
@@ -194,10 +188,6 @@ class ChassisSim(Node):
 
         # statistics
         self.cycles = 0
-        self.recoveries = 0
-        self.last_failure = ""
-        self.resets = 0
-        self.kicks = 0
         self.overruns = 0
         self.resyncs = 0
         self._period_recoveries = 0
@@ -217,9 +207,9 @@ class ChassisSim(Node):
     def _warm_up(self) -> None:
         """Load the compiled kernels (numba cache) before the first timed cycle."""
         t0 = time.perf_counter()
-        probe = VehicleStepper(self.stepper.x, self.stepper.p, self.stepper.dt, self.stepper.limit)
-        probe.advance_steps(1)
-        fvm_outputs(probe.x, probe.p, self._fy, self._fnes)
+        probe = VehicleSim(self.cfg)
+        probe.advance(1)
+        probe.outputs()
         self.get_logger().debug(f"kernels ready in {time.perf_counter() - t0:.2f} s")
 
     def _summary(self) -> str:
@@ -227,31 +217,45 @@ class ChassisSim(Node):
         nes = " ".join(f"{w}:{'on' if e else 'off'}" for w, e in zip(WHEELS, self.nes_enabled(), strict=True))
         rate = 1.0 / (st.steps_per_publish * cfg.simulation.dt)
         cap = f", cap {st.max_real_time_factor:g}x" if st.mode == "fast" and st.max_real_time_factor else ""
-        return (f"ready: mode {st.mode}{cap}, u = {self.stepper.p[P_U]:g} m/s, dt = {cfg.simulation.dt * 1e3:g} ms, "
+        return (f"ready: mode {st.mode}{cap}, u = {self.vehicle.speed:g} m/s, dt = {cfg.simulation.dt * 1e3:g} ms, "
                 f"state topics at {rate:g} Hz ({st.steps_per_publish} steps), /clock at "
                 f"{1.0 / (st.steps_per_clock * cfg.simulation.dt):g} Hz, NES {nes}, "
                 f"initial steer angle {list(cfg.simulation.initial_steer_angle)} rad"
                 + (f", duration {st.duration:g} s" if st.duration else ""))
 
     def nes_enabled(self) -> list[bool]:
-        return [bool(self.stepper.p[P_NESON4 + i] > 0.5) for i in range(4)]
+        return list(self.vehicle.nes_enabled)
 
     @property
     def sim_time(self) -> float:
-        return self.stepper.time
+        return self.vehicle.time
+
+    @property
+    def stepper(self) -> VehicleStepper:
+        """The integrator under :attr:`vehicle` (raw state/parameter vectors, for tests)."""
+        return self.vehicle.stepper
+
+    @property
+    def recoveries(self) -> int:
+        return self.vehicle.recoveries
+
+    @property
+    def last_failure(self) -> str:
+        return self.vehicle.last_failure
+
+    @property
+    def resets(self) -> int:
+        return self.vehicle.resets
+
+    @property
+    def kicks(self) -> int:
+        return self.vehicle.kicks
 
     # -- parameters ----------------------------------------------------------------------------
     def _on_change(self, changed: dict[str, Any], built: tuple[Config, SimSettings]) -> None:
         cfg, st = built
         if any(k in SPEC for k in changed):
-            s = self.stepper
-            old_on = s.p[P_NESON4:P_NESON4 + 4].copy()
-            p_new = fvm_params(cfg, delta_ref=s.p[P_DREF4:P_DREF4 + 4].copy())
-            p_new[P_NESON4:P_NESON4 + 4] = old_on
-            s.p[:] = p_new
-            for i, on in enumerate(cfg.nes.enabled):
-                if (old_on[i] > 0.5) != on:
-                    s.set_nes_enabled(i, on)
+            self.vehicle.apply_config(cfg)  # keeps the steering reference and untouched NES flags
         self.gate.steer_limit = st.steer_limit
         self.gate.timeout = st.command_timeout
         self.gate.ramp_rate = st.stale_ramp_rate
@@ -275,43 +279,19 @@ class ChassisSim(Node):
             self.get_logger().info(f"steering command fresh again at t = {self.sim_time:.3f} s")
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
-        self._reset_state()
-        self.resets += 1
+        self.vehicle.reset()
         resp.success = True
         resp.message = (f"state reset to the initial state at t = {self.sim_time:.4f} s "
                         "(simulation time continues)")
         self.get_logger().info(resp.message)
         return resp
 
-    def _reset_state(self) -> None:
-        self.stepper.x[:] = fvm_initial(self.cfg)
-        self.stepper.status = StepStatus.OK
-
     def _on_kick(self, req: Kick.Request, resp: Kick.Response) -> Kick.Response:
-        w = int(req.wheel)
-        da, dr = float(req.d_steer_angle), float(req.d_steer_rate)
-        resp.success = False
-        if not 0 <= w < 4:
-            resp.message = f"wheel = {w} is not a wheel index: allowed 0..3 (FL, FR, RL, RR)"
-        elif not (math.isfinite(da) and math.isfinite(dr)):
-            resp.message = f"d_steer_angle = {da!r}, d_steer_rate = {dr!r}: both must be finite"
-        else:
-            k = WHEEL_OFFSET + 5 * w
-            x = self.stepper.x
-            limit = self.cfg.simulation.divergence_limit
-            if abs(x[k] + da) > limit:
-                resp.message = (f"d_steer_angle = {da!r} rad would put {WHEELS[w]} at {x[k] + da:g} rad: allowed "
-                                f"|steer angle| <= simulation.divergence_limit = {limit:g} rad")
-            else:
-                l = self.cfg.nes.l
-                x[k] += da
-                x[k + 1] += dr
-                x[k + 3] += l * da  # the NES mass moves with the wheel frame: stroke unchanged
-                x[k + 4] += l * dr
-                self.kicks += 1
-                resp.success = True
-                resp.message = (f"kicked {WHEELS[w]} at t = {self.sim_time:.4f} s: steer angle {da:+g} rad, "
-                                f"steer rate {dr:+g} rad/s")
+        try:
+            resp.message = self.vehicle.kick(req.wheel, req.d_steer_angle, req.d_steer_rate).message
+            resp.success = True
+        except KickRefused as err:
+            resp.success, resp.message = False, str(err)
         if resp.success:
             self.get_logger().info(resp.message)
         else:
@@ -319,60 +299,45 @@ class ChassisSim(Node):
         return resp
 
     # -- simulation ----------------------------------------------------------------------------
-    def _recover(self, status: StepStatus, where: str) -> None:
-        self.recoveries += 1
-        self._period_recoveries += 1
-        self.last_failure = (f"{status.name} {where} at t = {self.sim_time:.4f} s "
-                             f"(u = {self.stepper.p[P_U]:g} m/s); restarted from the initial state")
-        self.get_logger().error(f"numerical failure: {self.last_failure}")
-        self._reset_state()
-
-    def _advance(self, n: int) -> None:
-        s = self.stepper
-        for _attempt in range(2):
-            before = s.steps
-            status = s.advance_steps(n)
-            if status == StepStatus.OK:
-                return
-            n -= s.steps - before
-            self._recover(status, "in the integrator")
-        s.steps += n  # failed twice from the initial state: skip the rest of the cycle
+    def _note_recoveries(self, n: int) -> None:
+        """Log and count ``n`` recoveries the vehicle just made (policy in core/vehicle.py)."""
+        if n:
+            self._period_recoveries += n
+            self.get_logger().error(f"numerical failure: {self.vehicle.last_failure}"
+                                    + (f" ({n} in this cycle)" if n > 1 else ""))
 
     def cycle(self) -> None:
         """One publish period: apply the steering reference, integrate, publish."""
-        s = self.stepper
-        t = s.time
+        v = self.vehicle
+        t = v.time
         ref = self.gate.update(t)
         if self.gate.stale and not self._last_stale:
             self._last_stale = True
             self.get_logger().warning(
                 f"steering command stale at t = {t:.3f} s (none valid for {self.gate.timeout:g} s): "
                 f"reference ramps to 0 at {self.gate.ramp_rate:g} rad/s")
-        s.p[P_DREF4:P_DREF4 + 4] = ref
-        self._advance(self.st.steps_per_publish)
+        v.set_reference(ref)
+        self._note_recoveries(v.advance(self.st.steps_per_publish))
         self.cycles += 1
         self._publish()
-        if self.st.duration and s.time >= self.st.duration - 1e-12:
+        if self.st.duration and v.time >= self.st.duration - 1e-12:
             self.done = True
 
     def _publish(self) -> None:
-        s = self.stepper
-        x, p, t = s.x, s.p, s.time
-        fvm_outputs(x, p, self._fy, self._fnes)
-        if not (np.isfinite(self._fy).all() and np.isfinite(self._fnes).all()):
-            self._recover(StepStatus.NONFINITE, "in the outputs")
-            fvm_outputs(x, p, self._fy, self._fnes)
-        u = float(p[P_U])
+        v = self.vehicle
+        n_rec = v.recoveries
+        fy, fnes = v.outputs()
+        self._note_recoveries(v.recoveries - n_rec)
+        t = v.time
         # hand-written CDR (convert.StateEncoder): publishing bytes skips building message objects
-        b = self.encoder.encode(t, x, self._fy, p[P_DREF4:P_DREF4 + 4], self.cfg.nes.l, self._fnes,
-                                self.nes_enabled(), u)
+        b = self.encoder.encode(t, v.state, fy, v.steer_reference, v.nes_lever, fnes, v.nes_enabled, v.speed)
         self.pub_wheels.publish(b["wheels"])
         self._pub_times.append(time.monotonic())
         self.pub_nes.publish(b["nes"])
         self.pub_body.publish(b["body"])
         self.pub_pose.publish(b["pose"])
         self.pub_twist.publish(b["twist"])
-        if s.steps % self.st.steps_per_clock < self.st.steps_per_publish:
+        if v.steps % self.st.steps_per_clock < self.st.steps_per_publish:
             self.pub_clock.publish(b["clock"])
 
     # -- diagnostics ---------------------------------------------------------------------------
@@ -419,9 +384,9 @@ class ChassisSim(Node):
         convert.seconds_to_stamp(t, arr.header.stamp)
         arr.status = [
             convert.diagnostic_status(f"{NODE_NAME}: integrator", integ_level, integ_msg, {
-                "sim_time": t, "steps": self.stepper.steps, "status": self.stepper.status.name,
+                "sim_time": t, "steps": self.vehicle.steps, "status": self.vehicle.status.name,
                 "recoveries": self.recoveries, "last_failure": self.last_failure or "none",
-                "resets": self.resets, "kicks": self.kicks, "speed": float(self.stepper.p[P_U]),
+                "resets": self.resets, "kicks": self.kicks, "speed": self.vehicle.speed,
                 "nes_enabled": self.nes_enabled(), "parameter_refusals": self.params.refusals,
                 "last_parameter_refusal": self.params.last_refusal or "none"}),
             convert.diagnostic_status(f"{NODE_NAME}: timing", timing_level, timing_msg, timing),

@@ -1,8 +1,8 @@
 """Every message <-> array conversion of the nodes, in one place.
 
 Wheel order of every per-wheel array: FL, FR, RL, RR (``shimmy_ros.core.params.WHEELS``).
-State layout of the full vehicle (``shimmy_ros.core.model``): ``[v_y, ω_z, X, Y, ψ]`` then per
-wheel ``[θ, θ', α, y, y']`` starting at ``WHEEL_OFFSET + 5 i``. The ``fill_*`` functions write
+State layout of the full vehicle: ``[v_y, ω_z, X, Y, ψ]`` then per wheel ``[θ, θ', α, y, y']``;
+the named slices come from ``shimmy_ros.core.vehicle`` (the only home of the layout). The ``fill_*`` functions write
 into an existing message (the simulation re-uses one object per topic: no allocation per
 publish); the ``*_from_msg`` functions return plain numpy arrays.
 """
@@ -21,14 +21,22 @@ from geometry_msgs.msg import PoseStamped, TwistStamped
 from rosgraph_msgs.msg import Clock
 from shimmy_msgs.msg import BodyState, NesStates, ShimmyEstimate, SteeringCommand, WheelStates
 
-from shimmy_ros.core.model import WHEEL_OFFSET
+from shimmy_ros.core.vehicle import (
+    HEADING,
+    NES_Y,
+    NES_Y_RATE,
+    POS_X,
+    POS_Y,
+    SLIP_ANGLE,
+    STEER_ANGLE,
+    STEER_RATE,
+    V_Y,
+    YAW_RATE,
+)
 
-THETA = slice(WHEEL_OFFSET, WHEEL_OFFSET + 20, 5)
-THETA_RATE = slice(WHEEL_OFFSET + 1, WHEEL_OFFSET + 20, 5)
-ALPHA = slice(WHEEL_OFFSET + 2, WHEEL_OFFSET + 20, 5)
-NES_Y = slice(WHEEL_OFFSET + 3, WHEEL_OFFSET + 20, 5)
-NES_Y_RATE = slice(WHEEL_OFFSET + 4, WHEEL_OFFSET + 20, 5)
-I_VY, I_WZ, I_X, I_Y, I_PSI = range(5)
+# the state layout is the core's (shimmy_ros.core.vehicle); short local names
+THETA, THETA_RATE, ALPHA = STEER_ANGLE, STEER_RATE, SLIP_ANGLE
+I_VY, I_WZ, I_X, I_Y, I_PSI = V_Y, YAW_RATE, POS_X, POS_Y, HEADING
 
 
 # --- time ------------------------------------------------------------------------------------

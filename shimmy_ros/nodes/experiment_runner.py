@@ -26,58 +26,59 @@ from pathlib import Path
 from typing import Any
 
 from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType, ParameterValue
+from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import Executor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from shimmy_msgs.srv import Kick
 from std_srvs.srv import Trigger
 
 from shimmy_ros.analysis.errors import ExperimentError
 from shimmy_ros.analysis.experiment import Experiment, Step, load_experiment, schedule_text, steps_summary
-from shimmy_ros.core.errors import ConfigError
-from shimmy_ros.nodes.ros_params import StopFlag, run_node
+from shimmy_ros.core.errors import ConfigError, ShimmyError
+from shimmy_ros.nodes.lifecycle import StopFlag, run_node
+from shimmy_ros.nodes.parameters import NodeParameters, ParameterNode, node_spec
 
 NODE_NAME = "experiment_runner"
 
 
-class StepFailed(RuntimeError):
-    pass
+class StepFailed(ShimmyError, RuntimeError):
+    """A step of the experiment failed (a service or parameter call refused or timed out)."""
 
 
-def _desc(text: str, read_only: bool = True) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, read_only=read_only)
+NODE_SPECS = (
+    node_spec("experiment_file", "", "", "YAML file of experiments; empty: the package's config/experiment.yaml",
+              kind="str", runtime=False),
+    node_spec("experiment", "", "", "name of the experiment; empty: the file's default", kind="str", runtime=False),
+    node_spec("schedule_out", "", "", "JSON file for the executed schedule; empty: none", kind="str",
+              runtime=False),
+    node_spec("target", "chassis_sim", "", "node name of the simulation", kind="str", runtime=False),
+    node_spec("wait_topics", ("",), "", "topics that must have a subscriber (the recorder) before the first step; "
+              "[''] = none", kind="str_list", runtime=False),
+    node_spec("service_timeout", 10.0, "s", "wall-clock timeout of each service call", 0.01, 3600.0,
+              runtime=False),
+    node_spec("start_timeout", 60.0, "s", "wall-clock timeout for services, /clock and subscribers to appear",
+              0.01, 3600.0, runtime=False),
+)
 
 
-class ExperimentRunner(Node):
+class ExperimentRunner(ParameterNode):
     def __init__(self, overrides: Sequence[Parameter] = ()) -> None:
         ov = list(overrides)
         if not any(p.name == "use_sim_time" for p in ov):
             ov.append(Parameter("use_sim_time", value=True))
         super().__init__(NODE_NAME, parameter_overrides=ov)
-        self.declare_parameter("experiment_file", "", _desc(
-            "YAML file of experiments; empty: the repository's config/experiment.yaml"))
-        self.declare_parameter("experiment", "", _desc("name of the experiment; empty: the file's default"))
-        self.declare_parameter("schedule_out", "", _desc("JSON file for the executed schedule; empty: none"))
-        self.declare_parameter("target", "chassis_sim", _desc("node name of the simulation"))
-        self.declare_parameter("wait_topics", [""], _desc(
-            "topics that must have a subscriber (the recorder) before the first step; [''] = none"))
-        self.declare_parameter("service_timeout", 10.0, _desc("wall-clock timeout of each service call [s]"))
-        self.declare_parameter("start_timeout", 60.0, _desc(
-            "wall-clock timeout for services, /clock and subscribers to appear [s]"))
-        gp = self.get_parameter
-        path = str(gp("experiment_file").value) or None
-        name = str(gp("experiment").value) or None
+        self.params = NodeParameters(self, NODE_SPECS)
+        v: dict[str, Any] = self.params.declare()
         try:
-            self.exp: Experiment = load_experiment(path, name)
+            self.exp: Experiment = load_experiment(v["experiment_file"] or None, v["experiment"] or None)
         except ExperimentError as err:
             raise ConfigError(str(err)) from err
-        self.schedule_out = str(gp("schedule_out").value)
-        target = str(gp("target").value).strip("/")
-        self.wait_topics = [t for t in gp("wait_topics").value if t]
-        self.service_timeout = float(gp("service_timeout").value)
-        self.start_timeout = float(gp("start_timeout").value)
+        self.schedule_out = str(v["schedule_out"])
+        target = str(v["target"]).strip("/")
+        self.wait_topics = [t for t in v["wait_topics"] if t]
+        self.service_timeout = float(v["service_timeout"])
+        self.start_timeout = float(v["start_timeout"])
         self.cli_params: Any = self.create_client(SetParameters, f"/{target}/set_parameters")
         self.cli_kick: Any = self.create_client(Kick, f"/{target}/kick")
         self.cli_reset: Any = self.create_client(Trigger, f"/{target}/reset")

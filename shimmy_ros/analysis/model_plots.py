@@ -1,4 +1,8 @@
-"""Figures of the core commands (matplotlib, Agg backend): stability chart, time histories."""
+"""Figures of the model commands `shimmy stability` and `shimmy simulate` (matplotlib, Agg backend).
+
+Kept out of the physics core (which imports no matplotlib); the analysis figures are in
+:mod:`shimmy_ros.analysis.plots`.
+"""
 
 from __future__ import annotations
 
