@@ -69,10 +69,10 @@ def test_runtime_changes_and_refusals(ctx: Context) -> None:
         assert res.successful
         assert node.stepper.p[P_U] == 25.0
         np.testing.assert_array_equal(node.stepper.x, x_before)  # the state is kept
-        # out of the descriptor's range: rclpy's reason, naming parameter, bounds and value
+        # out of range: the node's own reason (screened before rclpy's descriptor checks)
         res = node.set_parameters([Parameter("simulation.speed", value=200.0)])[0]
         assert not res.successful
-        assert "simulation.speed" in res.reason and "200" in res.reason and "150" in res.reason
+        assert res.reason == "simulation.speed = 200.0 is out of range: allowed (0, 150] m/s"
         # open bound: the core's reason
         res = node.set_parameters([Parameter("simulation.speed", value=0.0)])[0]
         assert not res.successful

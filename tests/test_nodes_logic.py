@@ -271,13 +271,15 @@ def test_descriptors_from_the_schema() -> None:
     from rcl_interfaces.msg import ParameterType
 
     from shimmy_ros.nodes.chassis_sim import ALL_SPECS
-    from shimmy_ros.nodes.ros_params import descriptor
+    from shimmy_ros.nodes.parameters import descriptor
 
     by_key = {s.key: descriptor(s) for s in ALL_SPECS}
     assert set(by_key) >= {s.key for s in SCHEMA}
     d = by_key["simulation.speed"]
     assert d.type == ParameterType.PARAMETER_DOUBLE and not d.read_only and "[m/s]" in d.description
-    assert (d.floating_point_range[0].from_value, d.floating_point_range[0].to_value) == (0.0, 150.0)
+    # the rclpy range holds the smallest/largest accepted values; the text shows the open bound
+    assert (d.floating_point_range[0].from_value, d.floating_point_range[0].to_value) == (5e-324, 150.0)
+    assert d.additional_constraints == "allowed (0, 150] m/s"
     assert by_key["wheel.m_w"].read_only
     assert by_key["nes.enabled"].type == ParameterType.PARAMETER_BOOL_ARRAY and not by_key["nes.enabled"].read_only
     assert by_key["simulation.initial_steer_angle"].type == ParameterType.PARAMETER_DOUBLE_ARRAY
@@ -291,7 +293,7 @@ def test_descriptors_from_the_schema() -> None:
 def test_value_checks_and_coercion() -> None:
     from shimmy_ros.core.errors import ConfigError
     from shimmy_ros.nodes.chassis_sim import NODE_SPECS, build
-    from shimmy_ros.nodes.ros_params import check_value, from_ros
+    from shimmy_ros.nodes.parameters import check_value, from_ros
 
     specs = {s.key: s for s in SCHEMA + NODE_SPECS}
     assert from_ros(specs["simulation.speed"], 20) == 20.0

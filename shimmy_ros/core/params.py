@@ -66,9 +66,33 @@ F_Z_FRONT_DEFAULT = 1230.0 * G_DEFAULT * 1.5 / (2.0 * (1.3 + 1.5))
 MU_DEFAULT = 0.503941
 
 
+KINDS = ("float", "int", "bool", "str", "choice", "float4", "bool4", "str_list")
+"""Kinds of a :class:`ParamSpec` value: a number, an integer, a boolean, a string, one string of
+``choices``, four numbers or four booleans (one per wheel, order :data:`WHEELS`), a list of strings."""
+
+
+def show_value(value: Any) -> str:
+    """A value for a message: ``repr`` (exact floats: ``5e-324``, ``nan``), huge values shortened."""
+    if isinstance(value, float):
+        return repr(value)  # exact: 5e-324, 0.1, nan
+    if isinstance(value, (list, tuple)):
+        text = "[" + ", ".join(show_value(v) for v in list(value)[:9]) + ("...]" if len(value) > 9 else "]")
+        return text if len(text) <= 120 else text[:117] + "..."
+    if isinstance(value, int) and value.bit_length() > 64:
+        return f"<integer of {value.bit_length()} bits>"  # repr fails beyond 4300 digits
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
 @dataclass(frozen=True)
 class ParamSpec:
-    """One configuration key: default, unit, allowed range and meaning."""
+    """One parameter: default, unit, allowed range and meaning, of one of the :data:`KINDS`.
+
+    Numbers (``float``, ``int``, each entry of ``float4``) lie in ``[lo, hi]``, with an open end
+    where ``lo_open``/``hi_open`` (``None``: unbounded, still finite). The range is the one the code
+    can run (e.g. a smallest time step, a smallest publish rate), so that every value :meth:`check`
+    accepts is safe to use. :meth:`check` validates every kind and raises ConfigError with one line
+    naming the key, the value and the allowed range (:meth:`range_text`)."""
 
     key: str
     default: Any
@@ -78,15 +102,28 @@ class ParamSpec:
     hi: float | None = None
     lo_open: bool = False
     hi_open: bool = False
-    kind: str = "float"  # float | bool4 | float4 | choice
+    kind: str = "float"  # one of KINDS
     choices: tuple[str, ...] = ()
     runtime: bool = False  # may change while a simulation runs (ROS node)
 
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"{self.key}: unknown parameter kind {self.kind!r}, expected one of {KINDS}")
+
     def range_text(self) -> str:
+        """The allowed values, e.g. ``(0, 150] m/s``, ``true or false``, ``one of 'e', 'e+R*gamma'``."""
         if self.kind == "choice":
             return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.kind == "bool":
+            return "true or false"
+        if self.kind == "str":
+            return "a string"
+        if self.kind == "str_list":
+            return "a list of strings"
         if self.kind == "bool4":
             return "a list of 4 booleans (FL, FR, RL, RR)"
+        if self.kind == "float" and self.lo is None and self.hi is None:
+            return "any finite number" + (f" {self.unit}" if self.unit else "")
         lo = "-inf" if self.lo is None else f"{self.lo:g}"
         hi = "inf" if self.hi is None else f"{self.hi:g}"
         left = "(" if self.lo_open or self.lo is None else "["
@@ -94,49 +131,88 @@ class ParamSpec:
         txt = f"{left}{lo}, {hi}{right}"
         if self.unit:
             txt += f" {self.unit}"
+        if self.kind == "int":
+            txt = "integers in " + txt
         if self.kind == "float4":
             txt = "4 values (FL, FR, RL, RR), each in " + txt
         return txt
 
+    def smallest(self) -> float | None:
+        """Smallest accepted number (the next float above an open lower bound); None if unbounded."""
+        if self.lo is None:
+            return None
+        if self.kind == "int":
+            return float(math.floor(self.lo) + 1 if self.lo_open else math.ceil(self.lo))
+        return math.nextafter(self.lo, math.inf) if self.lo_open else float(self.lo)
+
+    def largest(self) -> float | None:
+        """Largest accepted number (the next float below an open upper bound); None if unbounded."""
+        if self.hi is None:
+            return None
+        if self.kind == "int":
+            return float(math.ceil(self.hi) - 1 if self.hi_open else math.floor(self.hi))
+        return math.nextafter(self.hi, -math.inf) if self.hi_open else float(self.hi)
+
     def check_number(self, value: Any, where: str = "") -> float:
         name = where or self.key
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{name} = {value!r} is not a number: allowed {self.range_text()}")
-        v = float(value)
+            raise ConfigError(f"{name} = {show_value(value)} is not a number: allowed {self.range_text()}")
+        try:
+            v = float(value)
+        except OverflowError:  # an int too large for a float
+            raise ConfigError(f"{name} = {str(value)[:20]}... is out of range: allowed {self.range_text()}") from None
         bad = not math.isfinite(v)
         if self.lo is not None:
             bad = bad or (v <= self.lo if self.lo_open else v < self.lo)
         if self.hi is not None:
             bad = bad or (v >= self.hi if self.hi_open else v > self.hi)
         if bad:
-            raise ConfigError(f"{name} = {value!r} is out of range: allowed {self.range_text()}")
+            raise ConfigError(f"{name} = {show_value(value)} is out of range: allowed {self.range_text()}")
         return v
 
     def check(self, value: Any) -> Any:
-        """Return the validated value, or raise ConfigError naming key, value and range."""
+        """Return the validated value (floats for ``float``, tuples for the lists), or raise
+        ConfigError naming key, value and range. Integers are accepted for floats."""
         if self.kind == "float":
             return self.check_number(value)
-        if self.kind == "choice":
-            if value not in self.choices:
-                raise ConfigError(f"{self.key} = {value!r} is not allowed: {self.range_text()}")
+        if self.kind == "int":
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(f"{self.key} = {show_value(value)} is not an integer: allowed {self.range_text()}")
+            self.check_number(value)
             return value
-        if self.kind in ("bool4", "float4"):
-            if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
-                raise ConfigError(f"{self.key} = {value!r} is not a list: allowed {self.range_text()}")
-            items = list(value)
-            if len(items) != 4:
-                raise ConfigError(
-                    f"{self.key} = {value!r} has {len(items)} entries: allowed {self.range_text()}"
-                )
-            if self.kind == "bool4":
-                for i, b in enumerate(items):
-                    if not isinstance(b, bool):
-                        raise ConfigError(
-                            f"{self.key}[{i}] = {b!r} is not a boolean: allowed {self.range_text()}"
-                        )
-                return tuple(items)
-            return tuple(self.check_number(x, f"{self.key}[{i}]") for i, x in enumerate(items))
-        raise AssertionError(self.kind)
+        if self.kind == "bool":
+            if not isinstance(value, bool):
+                raise ConfigError(f"{self.key} = {show_value(value)} is not a boolean: allowed true or false")
+            return value
+        if self.kind == "str":
+            if not isinstance(value, str):
+                raise ConfigError(f"{self.key} = {show_value(value)} is not a string")
+            return value
+        if self.kind == "choice":
+            if not isinstance(value, str) or value not in self.choices:
+                raise ConfigError(f"{self.key} = {show_value(value)} is not allowed: {self.range_text()}")
+            return value
+        if self.kind == "str_list":
+            if isinstance(value, (str, bytes)) or not isinstance(value, Iterable) or \
+                    not all(isinstance(v, str) for v in value):
+                raise ConfigError(f"{self.key} = {show_value(value)} is not a list of strings")
+            return tuple(value)
+        # float4, bool4
+        if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+            raise ConfigError(f"{self.key} = {show_value(value)} is not a list: allowed {self.range_text()}")
+        items = list(value)
+        if len(items) != 4:
+            raise ConfigError(
+                f"{self.key} = {show_value(items)} has {len(items)} entries: allowed {self.range_text()}"
+            )
+        if self.kind == "bool4":
+            for i, b in enumerate(items):
+                if not isinstance(b, bool):
+                    raise ConfigError(
+                        f"{self.key}[{i}] = {show_value(b)} is not a boolean: allowed {self.range_text()}"
+                    )
+            return tuple(items)
+        return tuple(self.check_number(x, f"{self.key}[{i}]") for i, x in enumerate(items))
 
 
 def _f(key: str, default: float, unit: str, desc: str, lo: float | None = 0.0, hi: float | None = None,

@@ -23,7 +23,6 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from shimmy_msgs.msg import ShimmyEstimate, WheelStates
@@ -31,7 +30,14 @@ from shimmy_msgs.msg import ShimmyEstimate, WheelStates
 from shimmy_ros.core.params import WHEELS, ParamSpec
 from shimmy_ros.core.signals import ALARM_SHIMMY, ALARM_WARN, ShimmyEstimator
 from shimmy_ros.nodes import convert
-from shimmy_ros.nodes.ros_params import NodeParameters, node_spec, overrides_from_args, parameter_table, run_node
+from shimmy_ros.nodes.lifecycle import run_node
+from shimmy_ros.nodes.parameters import (
+    NodeParameters,
+    ParameterNode,
+    node_spec,
+    overrides_from_args,
+    parameter_table,
+)
 
 NODE_NAME = "shimmy_estimator"
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -73,9 +79,9 @@ def make_estimator(v: Mapping[str, Any]) -> ShimmyEstimator:
                            trend_threshold=v["trend_threshold"])
 
 
-class ShimmyEstimatorNode(Node):
+class ShimmyEstimatorNode(ParameterNode):
     def __init__(self, overrides: Sequence[Parameter] = (), context: Context | None = None) -> None:
-        super().__init__(NODE_NAME, parameter_overrides=list(overrides), context=context)
+        super().__init__(NODE_NAME, parameter_overrides=overrides, context=context)
         self.params = NodeParameters(self, NODE_SPECS, build, self._on_change)
         self.v: dict[str, Any] = self.params.declare()
         self.est = make_estimator(self.v)
