@@ -67,3 +67,14 @@ def test_the_core_imports_no_ros_and_no_matplotlib() -> None:
             if mod.split(".")[0] in banned or mod.startswith(("shimmy_ros.nodes", "shimmy_ros.analysis")):
                 bad.append(f"{path.relative_to(PKG.parent)} imports {mod}")
     assert not bad, "\n".join(bad)
+
+
+def test_no_module_imports_another_modules_private_names() -> None:
+    bad = []
+    for path in _py_files(PKG):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("shimmy_ros"):
+                for a in node.names:
+                    if a.name.startswith("_") and not a.name.startswith("__"):
+                        bad.append(f"{path.relative_to(PKG.parent)}:{node.lineno} imports {node.module}.{a.name}")
+    assert not bad, "\n".join(bad)

@@ -16,19 +16,13 @@ measured from
   numerical form of the small disturbance that is always present; a large rest kick makes the chain
   a finite-disturbance probe (it finds an upper attractor that coexists with a stable equilibrium).
 
-Transient rule (:class:`SteadyStateRule`)
------------------------------------------
-A fresh run lasts ``t_end`` (60 s), a continuation step ``t_step`` (30 s); everything before the
-final ``window`` (20 s) is discarded as transient. The window is split in two halves with Eq. 24
-amplitudes ``A1``, ``A2``. The run is *converged* when ``|A1 − A2| ≤ rtol_trend · max(A1, A2)``
-(3 %: a drift slower than about 0.003 1/s passes, i.e. only within ~0.1 m/s of a Hopf speed).
-Otherwise it is continued by ``t_extend`` (40 s) and measured again, at most ``max_extend`` (2)
-times; it is then also converged when its last three half-window amplitudes are not monotone (the
-envelope fluctuates instead of drifting, as the NES's modulated low branch does by about ±10 %
-between 10 s windows) and agree within ``rtol`` (20 %). Classification: ``diverged`` (integrator
-status), ``equilibrium`` (``A2 < a_eq`` = 1e-5 rad), ``transient`` (not converged after the
-extensions: critical slowing down near a Hopf speed), ``periodic`` (``max|θ| / A − 1 <
-modulation_tol`` = 5 %) or ``modulated``. Only converged runs enter clusters, branches, ε and the
+Transient rule (:class:`~shimmy_ros.analysis.steady_state.SteadyStateRule`)
+-----------------------------------------------------------------------------
+Steady-state detection lives in :mod:`shimmy_ros.analysis.steady_state`: a fresh run lasts ``t_end``
+(60 s), a continuation step ``t_step`` (30 s); the final ``window`` (20 s) is measured in two halves
+and a run that has not converged is extended (at most twice by 40 s). Kinds: ``diverged``,
+``equilibrium``, ``transient`` (not converged after the extensions: critical slowing down near a
+Hopf speed), ``periodic`` or ``modulated``. Only converged runs enter clusters, branches, ε and the
 hysteresis test.
 
 How it is fast
@@ -41,16 +35,9 @@ step ``k`` batches the up-chains at ``u_k``, the down-chains at ``u_{n−1−k}`
 
 Branches
 --------
-Per (variant, speed) the converged amplitudes are clustered (sorted; a new cluster where consecutive
-amplitudes differ by more than the factor ``cluster_gap``; equilibria form their own cluster), and
-clusters at adjacent speeds are linked into branches when their amplitudes differ by less than
-``link_factor``. A branch end within one grid step of a linear Hopf speed
-(:func:`shimmy_ros.core.stability.hopf_points`) where the branch is the lowest oscillating solution
-is a Hopf end, otherwise a fold (or the grid edge when the grid ends there); a branch
-with folds at both ends is detached from the trivial solution (an isola in the paper's sense,
-closed by an unstable branch). :func:`hysteresis_intervals` gives the speed ranges where up- and
-down-sweeps disagree; :func:`basin_boundary` bisects θ0 between the two attractors (the procedure
-S-1..S-3 of Sect. 3.2.3, the red dotted line of Fig. 7a).
+Clustering, branch linking, branch-end classification and hysteresis intervals live in
+:mod:`shimmy_ros.analysis.branches`. :func:`basin_boundary` bisects θ0 between the two attractors
+(the procedure S-1..S-3 of Sect. 3.2.3, the red dotted line of Fig. 7a).
 """
 
 from __future__ import annotations
@@ -63,10 +50,29 @@ from typing import Any
 
 import numpy as np
 
+from shimmy_ros.analysis.branches import (
+    VARIANTS,
+    Branch,
+    branches_of,
+    cluster_amplitudes,
+    cluster_table,
+    hysteresis_intervals,
+    link_branches,
+)
 from shimmy_ros.analysis.errors import AnalysisError
 from shimmy_ros.analysis.progress import progress_bar
+from shimmy_ros.analysis.steady_state import (
+    KINDS,
+    STEADY_KINDS,
+    FloatSeq,
+    RunStats,
+    SteadyStateRule,
+    classify,
+    run_batch,
+    settle,
+)
 from shimmy_ros.analysis.tables import Table, write_json
-from shimmy_ros.core.integrate import OK, batch_sws, integrate_fvm
+from shimmy_ros.core.integrate import OK, integrate_fvm
 from shimmy_ros.core.model import N_SWS, fvm_params, sws_initial, sws_params
 from shimmy_ros.core.params import WHEELS, Config
 from shimmy_ros.core.signals import amplitude as peak_amplitude
@@ -74,249 +80,11 @@ from shimmy_ros.core.signals import dominant_frequency
 from shimmy_ros.core.stability import hopf_points
 from shimmy_ros.core.vehicle import initial_state, state_views
 
-FloatSeq = Sequence[float] | np.ndarray
-"""A sequence of floats or a 1-D numpy array."""
-VARIANTS = ("no_nes", "nes")
-KINDS = ("equilibrium", "periodic", "modulated", "transient", "diverged")
-STEADY_KINDS = ("equilibrium", "periodic", "modulated")
-
-
-_progress = progress_bar  # kept for callers that have not moved to analysis.progress yet
-
-
-@dataclass(frozen=True)
-class SteadyStateRule:
-    """Transient rule of the model sweeps (see the module docstring). Times in s, amplitudes in rad."""
-
-    t_end: float = 60.0
-    t_step: float = 30.0
-    window: float = 20.0
-    rtol: float = 0.2
-    rtol_trend: float = 0.03
-    a_eq: float = 1e-5
-    max_extend: int = 2
-    t_extend: float = 40.0
-    modulation_tol: float = 0.05
-    dt: float | None = None  # integrator step; None: cfg.simulation.dt
-
-    def __post_init__(self) -> None:
-        if not 0 < self.window <= min(self.t_end, self.t_step):
-            raise AnalysisError(f"window = {self.window} s must be in (0, min(t_end, t_step)] "
-                                f"= (0, {min(self.t_end, self.t_step)}] s")
-        if self.t_extend < self.window:
-            raise AnalysisError(f"t_extend = {self.t_extend} s must be >= window = {self.window} s")
-        if self.rtol <= 0 or self.rtol_trend <= 0 or self.a_eq <= 0:
-            raise AnalysisError("rtol, rtol_trend and a_eq must be > 0")
-
-    def step(self, cfg: Config) -> float:
-        return float(self.dt if self.dt is not None else cfg.simulation.dt)
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
-def classify(halves: Sequence[float], max_steer: float, status: int,
-             rule: SteadyStateRule) -> tuple[str, str, bool]:
-    """(kind, trend, converged) of one run (the transient rule of the module docstring).
-
-    ``halves`` are the Eq. 24 amplitudes of the half-windows measured so far, oldest first (two per
-    measurement; an extended run has four, six, ...), ``max_steer`` the max |θ| of the last window.
-    Steady when the last two halves agree within ``rule.rtol_trend``, or when the last three are not
-    monotone (the envelope fluctuates instead of drifting) and agree within ``rule.rtol``."""
-    if status != OK:
-        return "diverged", "growing", False
-    s = [float(x) for x in halves]
-    a1, a2 = s[-2], s[-1]
-    hi = max(a1, a2)
-    if hi < rule.a_eq or (a2 < rule.a_eq and a2 <= a1):
-        return "equilibrium", "steady" if hi < rule.a_eq else "decaying", True
-    steady = abs(a1 - a2) <= rule.rtol_trend * hi
-    if not steady and len(s) >= 3:
-        d1, d2 = s[-2] - s[-3], s[-1] - s[-2]
-        steady = d1 * d2 < 0 and max(s[-3:]) <= (1 + rule.rtol) * min(s[-3:])
-    if not steady:
-        return "transient", "growing" if a2 > a1 else "decaying", False
-    a = 0.5 * (a1 + a2)
-    mod = max_steer / a - 1.0 if a > 0 else 0.0
-    return ("periodic" if mod < rule.modulation_tol else "modulated"), "steady", True
-
-
-# ---------------------------------------------------------------------------------------------
-# batched runs with the half-window convergence check
-# ---------------------------------------------------------------------------------------------
-@dataclass
-class _Stats:
-    amplitude: np.ndarray
-    a1: np.ndarray
-    a2: np.ndarray
-    max_steer: np.ndarray
-    max_stroke: np.ndarray
-    frequency: np.ndarray
-    n_peaks: np.ndarray
-    status: np.ndarray
-    final: np.ndarray
-    t_sim: np.ndarray
-
-
-def _run_batch(X: np.ndarray, P: np.ndarray, t_run: float, rule: SteadyStateRule, dt: float,
-               limit: float) -> _Stats:
-    """Run ``t_run`` seconds; statistics over the two halves of the final window."""
-    h = 0.5 * rule.window
-    r1 = batch_sws(X, P, dt, t_run - h, h, limit=limit)
-    r2 = batch_sws(r1.final_state, P, dt, h, h, limit=limit)
-    n1, n2 = r1.n_peaks.astype(float), r2.n_peaks.astype(float)
-    amp = np.where(n1 + n2 > 0, (r1.amplitude * n1 + r2.amplitude * n2) / np.maximum(n1 + n2, 1), 0.0)
-    status = np.where(r1.status != OK, r1.status, r2.status)
-    return _Stats(amp, r1.amplitude, r2.amplitude, np.maximum(r1.max_steer_angle, r2.max_steer_angle),
-                  np.maximum(r1.max_stroke, r2.max_stroke), 0.5 * (r1.frequency + r2.frequency),
-                  (n1 + n2).astype(int), status.astype(int), r2.final_state, np.full(X.shape[0], t_run))
-
-
-def _settle(X: np.ndarray, P: np.ndarray, t_run: float, rule: SteadyStateRule, dt: float,
-            limit: float) -> tuple[_Stats, list[tuple[str, str, bool]]]:
-    """Run, then extend the unconverged runs (at most ``rule.max_extend`` times)."""
-    st = _run_batch(X, P, t_run, rule, dt, limit)
-    halves = [[float(st.a1[i]), float(st.a2[i])] for i in range(len(X))]
-    cls = [classify(halves[i], st.max_steer[i], st.status[i], rule) for i in range(len(X))]
-    for _ in range(rule.max_extend):
-        redo = np.array([i for i, c in enumerate(cls) if c[0] == "transient"], dtype=int)
-        if redo.size == 0:
-            break
-        s2 = _run_batch(st.final[redo], P[redo], rule.t_extend, rule, dt, limit)
-        for name in ("amplitude", "a1", "a2", "max_steer", "max_stroke", "frequency", "n_peaks", "status"):
-            getattr(st, name)[redo] = getattr(s2, name)
-        st.final[redo] = s2.final
-        st.t_sim[redo] += rule.t_extend
-        for j, i in enumerate(redo):
-            halves[i] += [float(s2.a1[j]), float(s2.a2[j])]
-            cls[i] = classify(halves[i], s2.max_steer[j], s2.status[j], rule)
-    return st, cls
-
-
-# ---------------------------------------------------------------------------------------------
-# clustering, branches, hysteresis
-# ---------------------------------------------------------------------------------------------
-def cluster_amplitudes(amplitudes: FloatSeq, kinds: Sequence[str] | np.ndarray | None = None,
-                       gap: float = 2.0) -> np.ndarray:
-    """Cluster labels (0, 1, … in increasing amplitude) of the steady amplitudes at one speed.
-
-    Runs of kind ``equilibrium`` form cluster 0 with amplitude 0; the others are sorted and a new
-    cluster starts where two consecutive amplitudes differ by more than the factor ``gap``.
-    Labels −1 mark runs not clustered (kind not steady)."""
-    a = np.asarray(amplitudes, dtype=float)
-    k = np.asarray(kinds if kinds is not None else ["periodic"] * a.size)
-    lab = np.full(a.size, -1, dtype=int)
-    eq = k == "equilibrium"
-    osc = np.isin(k, ("periodic", "modulated")) & (a > 0)
-    nxt = 0
-    if np.any(eq):
-        lab[eq] = 0
-        nxt = 1
-    idx = np.nonzero(osc)[0]
-    if idx.size:
-        order = idx[np.argsort(a[idx])]
-        c = nxt
-        lab[order[0]] = c
-        for prev, cur in zip(order[:-1], order[1:], strict=False):
-            if a[cur] > gap * a[prev]:
-                c += 1
-            lab[cur] = c
-    return lab
-
-
-@dataclass
-class Branch:
-    """A chain of clusters at adjacent speeds (one attractor family)."""
-
-    variant: str
-    id: int
-    kind: str  # equilibrium | periodic | modulated | mixed
-    speeds: np.ndarray
-    amplitude: np.ndarray  # mean of the cluster [rad]
-    amplitude_min: np.ndarray
-    amplitude_max: np.ndarray
-    start: str = "edge"  # 'hopf' | 'fold' | 'edge' (grid edge)
-    end: str = "edge"
-
-    @property
-    def detached(self) -> bool:
-        """Bounded by folds at both ends (not connected to a Hopf point): an isola-like branch."""
-        return self.kind != "equilibrium" and self.start == "fold" and self.end == "fold"
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"variant": self.variant, "id": self.id, "kind": self.kind, "speeds": self.speeds,
-                "amplitude": self.amplitude, "amplitude_min": self.amplitude_min,
-                "amplitude_max": self.amplitude_max, "start": self.start, "end": self.end,
-                "detached": self.detached, "u_min": float(self.speeds.min()), "u_max": float(self.speeds.max())}
-
-
-def link_branches(clusters: Table, link_factor: float = 2.5) -> np.ndarray:
-    """Branch ids for the rows of a cluster table (columns variant, speed, amplitude, kind).
-
-    Equilibrium clusters get branch 0 of their variant; an oscillating cluster joins the branch of
-    the closest (in log amplitude) unmatched cluster at the previous grid speed if the amplitudes
-    differ by less than ``link_factor``, else it starts a new branch."""
-    bid = np.full(len(clusters), -1, dtype=int)
-    if len(clusters) == 0:
-        return bid
-    var, spd, amp, kind = clusters["variant"], clusters["speed"], clusters["amplitude"], clusters["kind"]
-    for v in np.unique(var):
-        rows_v = np.nonzero(var == v)[0]
-        grid = np.unique(spd[rows_v])
-        next_id = 1
-        prev: list[Any] = []
-        for u in grid:
-            here = [i for i in rows_v if spd[i] == u]
-            cur: list[Any] = []
-            for i in here:
-                if kind[i] == "equilibrium":
-                    bid[i] = 0
-            osc = [i for i in here if kind[i] != "equilibrium"]
-            pairs = sorted(((abs(math.log(amp[i] / amp[j])), i, j) for i in osc for j in prev),
-                           key=lambda x: x[0])
-            used_i: set[Any] = set()
-            used_j: set[Any] = set()
-            for dist, i, j in pairs:
-                if i in used_i or j in used_j or dist > math.log(link_factor):
-                    continue
-                bid[i] = bid[j]
-                used_i.add(i)
-                used_j.add(j)
-            for i in sorted(osc, key=lambda i: amp[i]):
-                if bid[i] < 0:
-                    bid[i] = next_id
-                    next_id += 1
-                cur.append(i)
-            prev = cur
-    return bid
-
-
-def hysteresis_intervals(speeds: FloatSeq, a_up: FloatSeq, a_down: FloatSeq,
-                         rtol: float = 0.5, a_eq: float = 1e-5) -> list[tuple[float, float]]:
-    """Speed intervals ``[u_start, u_end]`` where the up-sweep and the down-sweep amplitudes at the
-    same speed disagree: ``|ln(max(a_up, a_eq) / max(a_down, a_eq))| > ln(1 + rtol)``.
-
-    Inputs are on a common speed grid (sorted here); NaN entries (no value) never count."""
-    u = np.asarray(speeds, dtype=float)
-    order = np.argsort(u)
-    u = u[order]
-    up = np.maximum(np.asarray(a_up, dtype=float)[order], a_eq)
-    dn = np.maximum(np.asarray(a_down, dtype=float)[order], a_eq)
-    with np.errstate(invalid="ignore"):
-        diff = np.abs(np.log(up / dn)) > math.log1p(rtol)
-    diff &= np.isfinite(up) & np.isfinite(dn)
-    out: list[tuple[float, float]] = []
-    i = 0
-    while i < u.size:
-        if diff[i]:
-            j = i
-            while j + 1 < u.size and diff[j + 1]:
-                j += 1
-            out.append((float(u[i]), float(u[j])))
-            i = j + 1
-        else:
-            i += 1
-    return out
+# Re-exported: the steady-state rule and the branch tools used to live here.
+__all__ = ["KINDS", "STEADY_KINDS", "VARIANTS", "Branch", "BifurcationDiagram", "ChainSpec", "FloatSeq",
+           "RunStats", "SteadyStateRule", "VehicleBifurcation", "basin_boundary", "classify",
+           "cluster_amplitudes", "direct_runs", "hysteresis_intervals", "link_branches", "sws_bifurcation",
+           "vehicle_bifurcation", "vehicle_signals"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -435,81 +203,6 @@ RUN_UNITS = {"speed": "m/s", "theta0": "rad", "stroke0": "m", "amplitude": "rad"
              "amplitude_2": "rad", "max_steer_angle": "rad", "max_stroke": "m", "frequency": "Hz", "t_sim": "s"}
 
 
-def _cluster_table(runs: Table, gap: float, link_factor: float) -> tuple[Table, np.ndarray]:
-    rows: list[dict[str, Any]] = []
-    run_cluster = np.full(len(runs), -1, dtype=int)
-    run_ci = np.full(len(runs), -1, dtype=int)  # row of the cluster table
-    for v in VARIANTS:
-        for u in np.unique(runs["speed"]):
-            m = np.nonzero((runs["variant"] == v) & (runs["speed"] == u))[0]
-            if m.size == 0:
-                continue
-            lab = cluster_amplitudes(runs["amplitude"][m], runs["kind"][m], gap)
-            run_cluster[m] = lab
-            for c in sorted(set(lab.tolist()) - {-1}):
-                mm = m[lab == c]
-                kinds = list(runs["kind"][mm])
-                kind = max(set(kinds), key=kinds.count) if len(set(kinds)) == 1 else (
-                    "equilibrium" if "equilibrium" in kinds else "mixed")
-                a = runs["amplitude"][mm]
-                eq = kind == "equilibrium"
-                run_ci[mm] = len(rows)
-                rows.append({"variant": v, "speed": float(u), "cluster": int(c),
-                             "amplitude": 0.0 if eq else float(np.mean(a)),
-                             "amplitude_min": 0.0 if eq else float(np.min(a)),
-                             "amplitude_max": 0.0 if eq else float(np.max(a)),
-                             "max_steer_angle": float(np.max(runs["max_steer_angle"][mm])),
-                             "max_stroke": float(np.mean(runs["max_stroke"][mm])),
-                             "frequency": float(np.mean(runs["frequency"][mm])),
-                             "kind": kind, "n_runs": int(mm.size),
-                             "sources": ",".join(sorted(set(runs["source"][mm].tolist())))})
-    ct = Table.from_rows(rows, {"speed": "m/s", "amplitude": "rad", "amplitude_min": "rad",
-                                "amplitude_max": "rad", "max_steer_angle": "rad", "max_stroke": "m",
-                                "frequency": "Hz"})
-    if len(ct):
-        ct.columns["branch"] = link_branches(ct, link_factor)
-    run_branch = np.where(run_ci >= 0, ct["branch"][np.maximum(run_ci, 0)] if len(ct) else -1, -1)
-    runs.columns["cluster"] = run_cluster
-    runs.columns["branch"] = np.asarray(run_branch, dtype=int)
-    return ct, run_cluster
-
-
-def _branches(ct: Table, hopf: dict[str, list[dict[str, Any]]]) -> list[Branch]:
-    out: list[Branch] = []
-    if len(ct) == 0:
-        return out
-    for v in VARIANTS:
-        mv = ct["variant"] == v
-        grid = np.unique(ct["speed"][mv])
-        if grid.size == 0:
-            continue
-        hs = [h["speed"] for h in hopf.get(v, [])]
-        for b in np.unique(ct["branch"][mv]):
-            m = mv & (ct["branch"] == b)
-            order = np.argsort(ct["speed"][m])
-            sp = ct["speed"][m][order]
-            a = ct["amplitude"][m][order]
-            kinds = set(ct["kind"][m].tolist())
-            kind = kinds.pop() if len(kinds) == 1 else "mixed"
-            br = Branch(v, int(b), kind, sp, a, ct["amplitude_min"][m][order], ct["amplitude_max"][m][order])
-            if kind != "equilibrium":
-                for side, su, au in (("start", sp[0], a[0]), ("end", sp[-1], a[-1])):
-                    gi = int(np.searchsorted(grid, su))
-                    nb = gi - 1 if side == "start" else gi + 1
-                    if nb < 0 or nb >= grid.size:
-                        etype = "edge"
-                    else:
-                        lo, hi = sorted((float(grid[nb]), float(su)))
-                        near_hopf = any(lo - 1e-9 <= h <= hi + 1e-9 for h in hs)
-                        here = mv & (ct["speed"] == su) & (ct["kind"] != "equilibrium")
-                        lowest = bool(au <= np.min(ct["amplitude"][here]))
-                        # the branch born at a Hopf point is the lowest oscillation next to it
-                        etype = "hopf" if (near_hopf and lowest) else "fold"
-                    setattr(br, side, etype)
-            out.append(br)
-    return out
-
-
 def sws_bifurcation(cfg: Config, speeds: FloatSeq = DEFAULT_SPEEDS,
                     theta0s: FloatSeq = DEFAULT_THETA0, strokes: FloatSeq = DEFAULT_STROKES,
                     variants: Sequence[str] = VARIANTS, chains: Sequence[ChainSpec] = DEFAULT_CHAINS,
@@ -537,7 +230,7 @@ def sws_bifurcation(cfg: Config, speeds: FloatSeq = DEFAULT_SPEEDS,
     # chain state: (variant, chain) -> state
     chain_state: dict[tuple[str, int], np.ndarray] = {}
     rows: list[dict[str, Any]] = []
-    bar = _progress(n, "SWS bifurcation", progress)
+    bar = progress_bar(n, "SWS bifurcation", progress)
     for k in range(n):
         X: list[np.ndarray] = []
         P: list[np.ndarray] = []
@@ -575,10 +268,10 @@ def sws_bifurcation(cfg: Config, speeds: FloatSeq = DEFAULT_SPEEDS,
         Xa, Pa = np.array(X), np.array(P)
         # chains after the first step run t_step, everything else t_end: two batches
         t_runs = np.array([m["_t"] for m in meta])
-        results: dict[int, tuple[_Stats, list[tuple[str, str, bool]], np.ndarray]] = {}
+        results: dict[int, tuple[RunStats, list[tuple[str, str, bool]], np.ndarray]] = {}
         for t_run in np.unique(t_runs):
             idx = np.nonzero(t_runs == t_run)[0]
-            st, cls = _settle(Xa[idx], Pa[idx], float(t_run), rule, dt, limit)
+            st, cls = settle(Xa[idx], Pa[idx], float(t_run), rule, dt, limit)
             results[int(round(t_run * 1e6))] = (st, cls, idx)
         for st, cls, idx in results.values():
             for j, i in enumerate(idx):
@@ -601,8 +294,8 @@ def sws_bifurcation(cfg: Config, speeds: FloatSeq = DEFAULT_SPEEDS,
     runs = Table({k: np.array([r[k] for r in rows]) for k in RUN_COLUMNS if k not in ("cluster", "branch")},
                  RUN_UNITS)
     hopf = _hopf_table(cfg, variants)
-    clusters, _ = _cluster_table(runs, cluster_gap, link_factor)
-    branches = _branches(clusters, hopf)
+    clusters, _ = cluster_table(runs, cluster_gap, link_factor)
+    branches = branches_of(clusters, hopf)
     settings = {"speeds": us, "theta0s": list(theta0s), "strokes": list(strokes), "variants": list(variants),
                 "chains": [asdict(c) for c in chains], "rule": rule.to_dict(), "dt": dt,
                 "cluster_gap": cluster_gap, "link_factor": link_factor, "config_source": cfg.source,
@@ -653,11 +346,11 @@ def basin_boundary(cfg: Config, speeds: FloatSeq, theta_low: float = 1e-3, theta
 
     def amps(th: np.ndarray) -> np.ndarray:
         X = np.array([sws_initial(float(t), 0.0, 0.0, l) for t in th])
-        st, cls = _settle(X, P, rule.t_end, rule, dt, limit)
+        st, cls = settle(X, P, rule.t_end, rule, dt, limit)
         return np.array([0.0 if c[0] in ("equilibrium", "diverged") else a
                          for a, c in zip(st.amplitude, cls, strict=True)])
 
-    bar = _progress(n_iter + 1, "basin boundary", progress)
+    bar = progress_bar(n_iter + 1, "basin boundary", progress)
     lo = np.full(us.size, float(theta_low))
     hi = np.full(us.size, float(theta_high))
     a_lo, a_hi = amps(lo), amps(hi)
@@ -679,13 +372,13 @@ def basin_boundary(cfg: Config, speeds: FloatSeq, theta_low: float = 1e-3, theta
 
 
 def direct_runs(cfg: Config, speeds: FloatSeq, theta0: float, nes: bool, stroke0: float = 0.0,
-                rule: SteadyStateRule | None = None) -> _Stats:
+                rule: SteadyStateRule | None = None) -> RunStats:
     """Fresh runs (one per speed) under the same transient rule, without extension: the reference
     the tests compare the diagram with (Eq. 24 amplitudes in ``.amplitude``)."""
     rule = rule or SteadyStateRule()
     X = np.array([sws_initial(theta0, 0.0, stroke0 if nes else 0.0, cfg.nes.l) for _ in speeds])
     P = np.array([sws_params(cfg, float(u), nes) for u in speeds])
-    return _run_batch(X, P, rule.t_end, rule, rule.step(cfg), cfg.simulation.divergence_limit)
+    return run_batch(X, P, rule.t_end, rule, rule.step(cfg), cfg.simulation.divergence_limit)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -742,7 +435,7 @@ def vehicle_bifurcation(cfg: Config, speeds: FloatSeq = DEFAULT_VEHICLE_SPEEDS,
     l = cfg.nes.l
     rows: list[dict[str, Any]] = []
     combos = [(v, float(u), float(th)) for v in variants for u in speeds for th in theta0s]
-    bar = _progress(len(combos), "FVM bifurcation", progress)
+    bar = progress_bar(len(combos), "FVM bifurcation", progress)
     for v, u, th in combos:
         init = [0.0, 0.0, 0.0, 0.0]
         init[wheel] = th

@@ -3,7 +3,7 @@ optimisation of Sect. 3.2.1 / 3.3, Figs. 10-11) and its robustness to the linear
 uncertainties δk_s, δζ_s of Eq. 25 (Sect. 3.4, Fig. 12).
 
 ε of one run = its steady amplitude (Eq. 24, transient rule of
-:class:`shimmy_ros.analysis.bifurcation.SteadyStateRule`) over the steady amplitude of the same
+:class:`shimmy_ros.analysis.steady_state.SteadyStateRule`) over the steady amplitude of the same
 wheel without NES at the same speed (the LCO, which does not depend on the initial condition).
 Because the NES system has coexisting attractors, ε depends on the initial condition: every study
 runs a set ``theta0s`` (θ'(0) = 0, e_y(0) = 0) and reports ε per θ0, plus the fraction of those θ0
@@ -21,7 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from shimmy_ros.analysis.bifurcation import FloatSeq, SteadyStateRule, _progress, _settle
+from shimmy_ros.analysis.progress import progress_bar
+from shimmy_ros.analysis.steady_state import FloatSeq, SteadyStateRule, settle
 from shimmy_ros.analysis.tables import Table, write_json
 from shimmy_ros.core.model import sws_initial, sws_params
 from shimmy_ros.core.params import Config
@@ -38,7 +39,7 @@ def reference_amplitude(cfg: Config, u: float, rule: SteadyStateRule, theta0: fl
     """Steady amplitude without NES at speed ``u`` (Eq. 24) [rad]: the denominator of Eq. 23."""
     X = sws_initial(theta0, 0.0, 0.0, cfg.nes.l)[None, :]
     P = sws_params(cfg, u, False)[None, :]
-    st, cls = _settle(X, P, rule.t_end, rule, rule.step(cfg), cfg.simulation.divergence_limit)
+    st, cls = settle(X, P, rule.t_end, rule, rule.step(cfg), cfg.simulation.divergence_limit)
     return 0.0 if cls[0][0] == "equilibrium" else float(st.amplitude[0])
 
 
@@ -57,10 +58,10 @@ def _runs(cfgs: Sequence[Config], u: float, theta0s: FloatSeq, rule: SteadyState
     conv = np.zeros(n, dtype=bool)
     kinds: list[str] = [""] * n
     cfg0 = cfgs[0]
-    bar = _progress(-(-n // chunk), desc, progress)
+    bar = progress_bar(-(-n // chunk), desc, progress)
     for s in range(0, n, chunk):
         sl = slice(s, min(n, s + chunk))
-        st, cls = _settle(Xa[sl], Pa[sl], rule.t_end, rule, rule.step(cfg0), cfg0.simulation.divergence_limit)
+        st, cls = settle(Xa[sl], Pa[sl], rule.t_end, rule, rule.step(cfg0), cfg0.simulation.divergence_limit)
         amp[sl] = [0.0 if c[0] == "equilibrium" else a for a, c in zip(st.amplitude, cls, strict=True)]
         stroke[sl] = st.max_stroke
         conv[sl] = [c[2] for c in cls]
