@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import struct
+import time
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, NamedTuple
 
@@ -53,6 +54,23 @@ def _stamp(t: float | Time) -> Time:
     """A Time for the ``fill_*`` functions: seconds are converted, a Time is used as it is (the
     simulation converts once per cycle and shares one Time among its messages)."""
     return t if isinstance(t, Time) else seconds_to_stamp(t)
+
+
+def wall_stamp(stamp: Time | None = None) -> Time:
+    """The wall clock (system time, seconds since the Unix epoch) as a Time."""
+    ns = time.time_ns()
+    stamp = Time() if stamp is None else stamp
+    stamp.sec = ns // 1_000_000_000
+    stamp.nanosec = ns % 1_000_000_000
+    return stamp
+
+
+def diagnostics_stamp(arr: Any) -> Any:
+    """Stamp a ``DiagnosticArray``: the one time base of ``/diagnostics`` is the **wall clock**
+    (system time) in every node, whether or not it runs with ``use_sim_time``; the simulation
+    time a status refers to is its ``sim_time`` value (docs/nodes.md, "Time bases")."""
+    wall_stamp(arr.header.stamp)
+    return arr
 
 
 def stamp_to_seconds(stamp: Time) -> float:
@@ -230,7 +248,8 @@ def body_state_from_msg(msg: BodyState) -> BodySample:
 
 
 # --- steering command -------------------------------------------------------------------------
-def steering_command(t: float, reference: Sequence[float] | np.ndarray, frame_id: str = "") -> SteeringCommand:
+def steering_command(t: float, reference: Sequence[float] | np.ndarray,
+                     frame_id: str = "base_link") -> SteeringCommand:
     msg = SteeringCommand()
     seconds_to_stamp(t, msg.header.stamp)
     msg.header.frame_id = frame_id
@@ -252,11 +271,13 @@ class EstimateSample(NamedTuple):
     window: float
 
 
-def estimate_msg(t: float, window: float, estimates: Iterable[tuple[Any, int]]) -> ShimmyEstimate:
+def estimate_msg(t: float, window: float, estimates: Iterable[tuple[Any, int]],
+                 frame_id: str = "base_link") -> ShimmyEstimate:
     """From ``ShimmyEstimator.estimate()``: per wheel (WindowEstimate, alarm level)."""
     est = list(estimates)
     msg = ShimmyEstimate()
     seconds_to_stamp(t, msg.header.stamp)
+    msg.header.frame_id = frame_id
     msg.amplitude = np.array([e.amplitude for e, _ in est], dtype=float)
     msg.frequency = np.array([e.frequency for e, _ in est], dtype=float)
     msg.trend = np.array([e.trend for e, _ in est], dtype=np.int8)

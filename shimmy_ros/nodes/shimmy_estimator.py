@@ -28,7 +28,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from shimmy_msgs.msg import ShimmyEstimate, WheelStates
 
 from shimmy_ros.core.params import WHEELS, ParamSpec
-from shimmy_ros.core.signals import ALARM_SHIMMY, ALARM_WARN, ShimmyEstimator
+from shimmy_ros.core.signals import ALARM_SHIMMY, ALARM_WARN, FREQUENCY_MAX, FREQUENCY_MIN, ShimmyEstimator
 from shimmy_ros.nodes import convert
 from shimmy_ros.nodes.lifecycle import run_node
 from shimmy_ros.nodes.parameters import (
@@ -38,6 +38,7 @@ from shimmy_ros.nodes.parameters import (
     overrides_from_args,
     parameter_table,
 )
+from shimmy_ros.nodes.qos import qos_text
 
 NODE_NAME = "shimmy_estimator"
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -59,7 +60,15 @@ NODE_SPECS: tuple[ParamSpec, ...] = (
               lo_open=True),
     node_spec("trend_threshold", 0.05, "1/s", "growth rate of ln(peak amplitude) below which (in magnitude) the "
               "trend is steady", 0.0, 100.0),
+    node_spec("frequency_min", FREQUENCY_MIN, "Hz", "lower end of the plausible band: an oscillation below it "
+              "(or with fewer than 2 cycles in the window) is reported as none (frequency 0)", 0.0, 1000.0,
+              lo_open=True),
+    node_spec("frequency_max", FREQUENCY_MAX, "Hz", "upper end of the plausible band (at most 0.4 x the sample "
+              "rate is used)", 0.0, 1000.0, lo_open=True),
+    node_spec("alarm_dwell", 1.0, "s", "an alarm is lowered only after its amplitude stayed below the release "
+              "level this long (data time); raising is immediate", 0.0, 60.0),
     node_spec("diagnostics_period", 1.0, "s", "wall-clock period of /diagnostics", 0.0, 60.0, lo_open=True),
+    node_spec("body_frame", "base_link", "", "frame_id of /shimmy/estimate", kind="str", runtime=False),
 )
 
 
@@ -67,6 +76,9 @@ def build(values: Mapping[str, Any]) -> dict[str, Any]:
     from shimmy_ros.core.errors import ConfigError
 
     v = dict(values)
+    if v["frequency_min"] >= v["frequency_max"]:
+        raise ConfigError(f"frequency_min = {v['frequency_min']!r} Hz must be below frequency_max = "
+                          f"{v['frequency_max']!r} Hz")
     if v["warn_amplitude"] > v["shimmy_amplitude"]:
         raise ConfigError(f"warn_amplitude = {v['warn_amplitude']!r} rad must not exceed shimmy_amplitude = "
                           f"{v['shimmy_amplitude']!r} rad")
@@ -76,7 +88,8 @@ def build(values: Mapping[str, Any]) -> dict[str, Any]:
 def make_estimator(v: Mapping[str, Any]) -> ShimmyEstimator:
     return ShimmyEstimator(window=v["window"], warn_amplitude=v["warn_amplitude"],
                            shimmy_amplitude=v["shimmy_amplitude"], hysteresis=v["hysteresis"],
-                           trend_threshold=v["trend_threshold"])
+                           trend_threshold=v["trend_threshold"], frequency_min=v["frequency_min"],
+                           frequency_max=v["frequency_max"], alarm_dwell=v["alarm_dwell"])
 
 
 class ShimmyEstimatorNode(ParameterNode):
@@ -110,7 +123,7 @@ class ShimmyEstimatorNode(ParameterNode):
     def _on_change(self, changed: dict[str, Any], v: dict[str, Any]) -> None:
         self.v = v
         if any(k in changed for k in ("window", "warn_amplitude", "shimmy_amplitude", "hysteresis",
-                                      "trend_threshold")):
+                                      "trend_threshold", "frequency_min", "frequency_max", "alarm_dwell")):
             t, x = self.est.samples()
             self.est = make_estimator(v)  # alarms restart at OK; the samples are kept
             for ti, xi in zip(t, x, strict=True):
@@ -148,7 +161,7 @@ class ShimmyEstimatorNode(ParameterNode):
     def _publish(self, t: float) -> None:
         c0 = time.perf_counter()
         estimates = self.est.estimate()
-        msg = convert.estimate_msg(t, self.est.window, estimates)
+        msg = convert.estimate_msg(t, self.est.window, estimates, self.v["body_frame"])
         self.pub.publish(msg)
         c = time.perf_counter() - c0
         self._compute_s += c
@@ -181,8 +194,9 @@ class ShimmyEstimatorNode(ParameterNode):
             values["amplitude"] = list(self.last.amplitude)
             values["frequency"] = list(self.last.frequency)
         msg = "no wheel states yet" if self._t_last is None else "alarms " + " ".join(wheels)
+        values["sim_time"] = values["newest_stamp"]
         arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
+        convert.diagnostics_stamp(arr)
         arr.status = [convert.diagnostic_status(NODE_NAME, level, msg, values)]
         self.pub_diag.publish(arr)
         self._compute_max = 0.0
@@ -191,10 +205,11 @@ class ShimmyEstimatorNode(ParameterNode):
 def build_parser() -> argparse.ArgumentParser:
     epilog = (
         "Topics:\n"
-        "  /chassis/wheel_states  (shimmy_msgs/msg/WheelStates, subscribed, reliable, keep-last 1000)\n"
-        "  /shimmy/estimate       (shimmy_msgs/msg/ShimmyEstimate, reliable, keep-last 10, rate: publish_rate "
+        f"  /chassis/wheel_states  (shimmy_msgs/msg/WheelStates, subscribed, {qos_text(INPUT_QOS)})\n"
+        f"  /shimmy/estimate       (shimmy_msgs/msg/ShimmyEstimate, {qos_text(QOS)}, rate: publish_rate "
         "of the data time)\n"
-        "  /diagnostics           (diagnostic_msgs/msg/DiagnosticArray, every diagnostics_period of wall time)\n"
+        f"  /diagnostics           (diagnostic_msgs/msg/DiagnosticArray, {qos_text(QOS)}, every "
+        "diagnostics_period of wall time, stamped with wall time)\n"
         "\nParameters (all may be set while running):\n" + parameter_table(NODE_SPECS)
     )
     ap = argparse.ArgumentParser(prog=NODE_NAME, description="Online per-wheel shimmy estimator (ROS 2 node).",

@@ -25,7 +25,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from shimmy_msgs.msg import BodyState, ShimmyEstimate, SteeringCommand
@@ -33,7 +32,15 @@ from shimmy_msgs.msg import BodyState, ShimmyEstimate, SteeringCommand
 from shimmy_ros.core.params import ParamSpec, default_config
 from shimmy_ros.core.steering import MODES, SteeringController, SteeringLawParams, SteeringOutput
 from shimmy_ros.nodes import convert
-from shimmy_ros.nodes.ros_params import NodeParameters, node_spec, overrides_from_args, parameter_table, run_node
+from shimmy_ros.nodes.lifecycle import run_node
+from shimmy_ros.nodes.parameters import (
+    NodeParameters,
+    ParameterNode,
+    node_spec,
+    overrides_from_args,
+    parameter_table,
+)
+from shimmy_ros.nodes.qos import qos_text
 
 NODE_NAME = "steer_by_wire"
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -56,6 +63,7 @@ LAW_FIELDS = {
     "filter.cutoff_min": "cutoff_min", "filter.cutoff_max": "cutoff_max",
     "filter.nominal_frequency": "nominal_shimmy_frequency", "filter.min_amplitude": "min_amplitude",
     "alarm.warn_feedback_scale": "warn_feedback_scale", "alarm.shimmy_feedback_scale": "shimmy_feedback_scale",
+    "friction.mu": "friction_mu", "friction.fraction": "friction_fraction",
 }
 
 NODE_SPECS: tuple[ParamSpec, ...] = (
@@ -78,6 +86,11 @@ NODE_SPECS: tuple[ParamSpec, ...] = (
     node_spec("max_steer", _D.max_steer, "rad", "clamp of every wheel reference (keep <= the chassis' "
               "steer_limit)", 0.0, 1.0, lo_open=True),
     node_spec("max_yaw_rate", _D.max_yaw_rate, "rad/s", "clamp of the yaw-rate demand", 0.0, 10.0, lo_open=True),
+    node_spec("friction.mu", _D.friction_mu, "", "peak tyre-road friction coefficient of the friction limit "
+              "(must match the chassis' tyre.mu; default: tyre.mu times the Magic Formula peak factor)", 0.0, 3.0,
+              lo_open=True),
+    node_spec("friction.fraction", _D.friction_fraction, "", "the yaw-rate demand is limited to u*|r_d| <= "
+              "friction.fraction * friction.mu * g", 0.0, 1.0, lo_open=True),
     node_spec("min_speed", _D.min_speed, "m/s", "speed used by the law below this speed", 0.0, 100.0,
               lo_open=True),
     node_spec("lane.lookahead_time", _D.lane_lookahead_time, "s", "lane keeping: look-ahead time T_la", 0.0,
@@ -101,6 +114,8 @@ NODE_SPECS: tuple[ParamSpec, ...] = (
     node_spec("estimate_timeout", 1.0, "s", "a /shimmy/estimate older than this is ignored", 0.0, 1e4,
               lo_open=True),
     node_spec("diagnostics_period", 1.0, "s", "wall-clock period of /diagnostics", 0.0, 60.0, lo_open=True),
+    node_spec("body_frame", "base_link", "", "frame_id of /steering/command (the references are body-frame "
+              "steer angles)", kind="str", runtime=False),
 )
 
 
@@ -118,9 +133,9 @@ def build(values: Mapping[str, Any]) -> dict[str, Any]:
     return v
 
 
-class SteerByWire(Node):
+class SteerByWire(ParameterNode):
     def __init__(self, overrides: Sequence[Parameter] = (), context: Context | None = None) -> None:
-        super().__init__(NODE_NAME, parameter_overrides=list(overrides), context=context)
+        super().__init__(NODE_NAME, parameter_overrides=overrides, context=context)
         self.params = NodeParameters(self, NODE_SPECS, build, self._on_change)
         self.v: dict[str, Any] = self.params.declare()
         self.ctl = SteeringController(self.v["law"], rate=self.v["rate"])
@@ -139,6 +154,13 @@ class SteerByWire(Node):
         self._t_est = -math.inf
         self.published = 0
         self.last_output: SteeringOutput | None = None
+        # /cmd_vel accounting (like chassis_sim's steering-command gate) and the friction limit
+        self.cmd_vel_received = 0
+        self.cmd_vel_refused = 0
+        self.cmd_vel_clamped = 0
+        self.friction_limited = 0  # control periods in which the demand was limited by friction
+        self.last_cmd_vel_issue = ""
+        self._period = {"refused": 0, "clamped": 0, "friction_limited": 0}
         self.get_logger().info(
             f"ready: mode {self.v['mode']}, commands at {self.v['rate']:g} Hz (body-state time), yaw-rate gain "
             f"{self.v['yaw_rate_gain']:g}, rear ratio {self.v['rear_ratio']:g}, shimmy low-pass "
@@ -158,9 +180,22 @@ class SteerByWire(Node):
 
     def _on_cmd_vel(self, msg: Twist) -> None:
         r = float(msg.angular.z)
+        self.cmd_vel_received += 1
         if not math.isfinite(r):
-            self.get_logger().warning(f"/cmd_vel angular.z = {r!r} ignored (not finite)", throttle_duration_sec=1.0)
+            self.cmd_vel_refused += 1
+            self._period["refused"] += 1
+            self.last_cmd_vel_issue = f"/cmd_vel angular.z = {r!r} refused: not finite"
+            self.get_logger().warning(f"{self.last_cmd_vel_issue} ({self.cmd_vel_refused} so far)",
+                                      throttle_duration_sec=1.0)
             return
+        lim = self.v["max_yaw_rate"]
+        if abs(r) > lim:
+            self.cmd_vel_clamped += 1
+            self._period["clamped"] += 1
+            self.last_cmd_vel_issue = (f"/cmd_vel angular.z = {r!r} rad/s clamped to the allowed "
+                                       f"[-{lim:g}, {lim:g}] rad/s (max_yaw_rate)")
+            self.get_logger().warning(f"{self.last_cmd_vel_issue} ({self.cmd_vel_clamped} so far)",
+                                      throttle_duration_sec=1.0)
         self._yaw_cmd = r
         self._t_cmd = self._now()
 
@@ -188,24 +223,51 @@ class SteerByWire(Node):
             alarm=tuple(int(a) for a in est.alarm_level) if est is not None else (0, 0, 0, 0),
             amplitude=tuple(est.amplitude) if est is not None else zeros,
             frequency=tuple(est.frequency) if est is not None else zeros)
-        self.pub.publish(convert.steering_command(b.t, out.reference))
+        self.pub.publish(convert.steering_command(b.t, out.reference, self.v["body_frame"]))
         self.published += 1
+        if out.friction_limited:
+            if not (self.last_output is not None and self.last_output.friction_limited):
+                self.get_logger().warning(
+                    f"yaw-rate demand limited by friction at t = {b.t:.3f} s: |r_d| <= {out.yaw_rate_limit:.4g} rad/s "
+                    f"at u = {b.v_x:g} m/s (friction.fraction {self.v['friction.fraction']:g} x friction.mu "
+                    f"{self.v['friction.mu']:g} x g)", throttle_duration_sec=1.0)
+            self.friction_limited += 1
+            self._period["friction_limited"] += 1
         self.last_output = out
 
     def _diagnostics(self) -> None:
         out = self.last_output
-        values: dict[str, Any] = {"published": self.published, "mode": self.v["mode"]}
+        per = self._period
+        values: dict[str, Any] = {
+            "published": self.published, "mode": self.v["mode"],
+            "sim_time": self._t_body if self._t_body is not None else "none",
+            "cmd_vel_received": self.cmd_vel_received, "cmd_vel_refused_nonfinite": self.cmd_vel_refused,
+            "cmd_vel_clamped": self.cmd_vel_clamped, "friction_limited": self.friction_limited,
+            "last_cmd_vel_issue": self.last_cmd_vel_issue or "none", "max_yaw_rate": self.v["max_yaw_rate"]}
         if out is not None:
             values.update(reference=list(out.reference), yaw_rate_demand=out.yaw_rate_demand,
+                          yaw_rate_friction_limit=out.yaw_rate_limit,
                           cutoff_hz=out.cutoff, shimmy_frequency_hz=out.shimmy_frequency)
         if self._est is not None:
             values["alarm_level"] = [int(a) for a in self._est.alarm_level]
         arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
+        convert.diagnostics_stamp(arr)
         level = "OK" if out is not None else "WARN"
         msg = "commanding" if out is not None else "waiting for /chassis/body_state"
+        notes = []
+        if per["friction_limited"]:
+            notes.append(f"yaw-rate demand limited by friction in {per['friction_limited']} control periods "
+                         f"(|r_d| <= {out.yaw_rate_limit if out is not None else math.nan:.4g} rad/s)")
+        if per["refused"]:
+            notes.append(f"{per['refused']} /cmd_vel refused (not finite)")
+        if per["clamped"]:
+            notes.append(f"{per['clamped']} /cmd_vel clamped to max_yaw_rate")
+        if notes:
+            level = "WARN"
+            msg += "; " + "; ".join(notes)
         if self._est is not None and np.any(self._est.alarm_level >= 2):
             msg += "; feedback reduced on wheels in shimmy alarm"
+        self._period = {k: 0 for k in per}
         arr.status = [convert.diagnostic_status(NODE_NAME, level, msg, values)]
         self.pub_diag.publish(arr)
 
@@ -217,8 +279,9 @@ def build_parser() -> argparse.ArgumentParser:
         "  /chassis/body_state (shimmy_msgs/msg/BodyState, subscribed)\n"
         "  /shimmy/estimate    (shimmy_msgs/msg/ShimmyEstimate, subscribed)\n"
         "  /steering/command   (shimmy_msgs/msg/SteeringCommand, published at `rate` of body-state time)\n"
-        "  /diagnostics        (diagnostic_msgs/msg/DiagnosticArray, every diagnostics_period of wall time)\n"
-        "All reliable, keep-last 10 (body_state subscribed with keep-last 200).\n"
+        "  /diagnostics        (diagnostic_msgs/msg/DiagnosticArray, every diagnostics_period of wall time, "
+        "stamped with wall time)\n"
+        f"QoS: /chassis/body_state {qos_text(INPUT_QOS)}; all others {qos_text(QOS)}.\n"
         "\nParameters:\n" + parameter_table(NODE_SPECS)
     )
     ap = argparse.ArgumentParser(prog=NODE_NAME, description="Steer-by-wire controller (ROS 2 node): "
