@@ -15,6 +15,7 @@ from shimmy_ros.core.signals import ALARM_SHIMMY, ALARM_WARN, ShimmyEstimator
 from shimmy_ros.core.steering import (
     CommandGate,
     LowPass2,
+    Refusal,
     SteeringController,
     SteeringLawParams,
     ackermann_split,
@@ -136,12 +137,16 @@ def test_gate_refuses_nan_and_out_of_range() -> None:
     g = CommandGate(steer_limit=0.3, timeout=0.5, ramp_rate=0.2)
     assert g.offer(0.0, [0.1, 0.1, 0.0, 0.0]) is None
     r = g.offer(0.1, [float("nan"), 0.0, 0.0, 0.0])
-    assert r is not None and "FL" in r and "nan" in r
+    assert r is not None and "FL" in r.text and "nan" in r.text and r.kind is Refusal.NONFINITE
     r = g.offer(0.2, [0.0, 0.0, 0.5, 0.0])
-    assert r is not None and "RL" in r and "0.5" in r and "0.3" in r
+    assert r is not None and "RL" in r.text and "0.5" in r.text and "0.3" in r.text
+    assert r.kind is Refusal.OUT_OF_RANGE
     r = g.offer(0.2, [0.0, float("inf"), 0.0, 0.0])
-    assert r is not None and "FR" in r
+    assert r is not None and "FR" in r.text and r.kind is Refusal.NONFINITE
     assert (g.received, g.accepted, g.refused_nonfinite, g.refused_range) == (4, 1, 2, 1)
+    r = g.offer(0.2, [0.0, 0.0])
+    assert r is not None and r.kind is Refusal.WRONG_LENGTH and "2 values, expected 4" in r.text
+    assert (g.refused_length, g.refused, g.last_refusal) == (1, 4, r.text)
     np.testing.assert_array_equal(g.update(0.3), [0.1, 0.1, 0.0, 0.0])  # refused ones changed nothing
 
 

@@ -29,17 +29,18 @@ Steering law (:class:`SteeringController`), evaluated at a fixed rate ``rate`` [
    controller neither excites the shimmy band nor feeds the shimmy back through the yaw-rate loop.
 6. Clamp to ``±max_steer``.
 
-Command gate (:class:`CommandGate`) of the chassis: a command is refused (and counted) if any
-value is not finite or ``|δ| > steer_limit``; a refused command changes nothing. A command is
-*stale* when no valid command was received for more than ``timeout`` seconds of simulation time
-(the age is measured from the reception, in simulation time, because the sender may not run on
-simulation time). While stale the reference ramps to straight ahead (0) at ``ramp_rate`` rad/s per
-wheel and then holds 0, until the next valid command, which takes effect at once. Before the first
-command the reference is 0.
+Command gate (:class:`CommandGate`) of the chassis: a command is refused (and counted by its
+:class:`Refusal` kind) if it has not one value per wheel, any value is not finite or ``|δ| >
+steer_limit``; a refused command changes nothing. A command is *stale* when no valid command was
+received for more than ``timeout`` seconds of simulation time (the age is measured from the
+reception, in simulation time, because the sender may not run on simulation time). While stale the
+reference ramps to straight ahead (0) at ``ramp_rate`` rad/s per wheel and then holds 0, until the
+next valid command, which takes effect at once. Before the first command the reference is 0.
 """
 
 from __future__ import annotations
 
+import enum
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -262,6 +263,25 @@ class SteeringController:
 # --------------------------------------------------------------------------------------------
 # Command gate of the chassis
 # --------------------------------------------------------------------------------------------
+class Refusal(enum.Enum):
+    """Why :meth:`CommandGate.offer` refused a command."""
+
+    WRONG_LENGTH = "wrong_length"  # not one value per wheel
+    NONFINITE = "nonfinite"  # NaN or ±inf
+    OUT_OF_RANGE = "out_of_range"  # |δ| > steer_limit
+
+
+@dataclass(frozen=True)
+class GateRefusal:
+    """A refused command: the kind and one line naming wheel, value and allowed range."""
+
+    kind: Refusal
+    text: str
+
+    def __str__(self) -> str:
+        return self.text
+
+
 @dataclass
 class CommandGate:
     """Validation and stale-command policy of the steering references (module docstring)."""
@@ -274,6 +294,7 @@ class CommandGate:
     accepted: int = 0
     refused_nonfinite: int = 0
     refused_range: int = 0
+    refused_length: int = 0
     stale_events: int = 0
     last_refusal: str = ""
     current: np.ndarray = field(init=False)
@@ -286,7 +307,7 @@ class CommandGate:
 
     @property
     def refused(self) -> int:
-        return self.refused_nonfinite + self.refused_range
+        return self.refused_nonfinite + self.refused_range + self.refused_length
 
     @property
     def stale(self) -> bool:
@@ -296,32 +317,37 @@ class CommandGate:
     def has_command(self) -> bool:
         return self._t_last_valid is not None
 
-    def check(self, ref: Sequence[float]) -> str | None:
-        """None if acceptable, else the reason (names wheel, value and limit)."""
+    def check(self, ref: Sequence[float]) -> GateRefusal | None:
+        """None if acceptable, else the refusal (its text names wheel, value and limit)."""
         values = [float(v) for v in ref]
         if len(values) != self.n:
-            return f"steer_reference has {len(values)} values, expected {self.n}"
+            return GateRefusal(Refusal.WRONG_LENGTH,
+                               f"steer_reference has {len(values)} values, expected {self.n}")
         names = ("FL", "FR", "RL", "RR")
         for i, v in enumerate(values):
             if not math.isfinite(v):
-                return f"steer_reference[{names[i] if i < 4 else i}] = {v!r} is not finite"
+                return GateRefusal(Refusal.NONFINITE,
+                                   f"steer_reference[{names[i] if i < 4 else i}] = {v!r} is not finite")
         for i, v in enumerate(values):
             if abs(v) > self.steer_limit:
-                return (f"steer_reference[{names[i] if i < 4 else i}] = {v!r} rad is out of range: "
-                        f"allowed [-{self.steer_limit:g}, {self.steer_limit:g}] rad (steer_limit)")
+                return GateRefusal(Refusal.OUT_OF_RANGE,
+                                   f"steer_reference[{names[i] if i < 4 else i}] = {v!r} rad is out of range: "
+                                   f"allowed [-{self.steer_limit:g}, {self.steer_limit:g}] rad (steer_limit)")
         return None
 
-    def offer(self, t: float, ref: Sequence[float]) -> str | None:
-        """A received command at simulation time ``t``; returns None (accepted) or the reason."""
+    def offer(self, t: float, ref: Sequence[float]) -> GateRefusal | None:
+        """A received command at simulation time ``t``; returns None (accepted) or the refusal."""
         self.received += 1
-        reason = self.check(ref)
-        if reason is not None:
-            if "not finite" in reason or "values" in reason:
+        refusal = self.check(ref)
+        if refusal is not None:
+            if refusal.kind is Refusal.NONFINITE:
                 self.refused_nonfinite += 1
-            else:
+            elif refusal.kind is Refusal.OUT_OF_RANGE:
                 self.refused_range += 1
-            self.last_refusal = reason
-            return reason
+            else:
+                self.refused_length += 1
+            self.last_refusal = refusal.text
+            return refusal
         self.accepted += 1
         self.current = np.array(ref, dtype=float)
         self._t_last_valid = t

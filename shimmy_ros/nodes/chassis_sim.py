@@ -65,14 +65,19 @@ from shimmy_ros.nodes.parameters import (
 
 NODE_NAME = "chassis_sim"
 MODES = ("realtime", "fast")
+# Rates the loop can run: at 1 Hz and the smallest simulation.dt (1e-5 s) one period is 1e5 steps
+# (≈ 0.1 s of computation, so a parameter change or a signal is served within that); above
+# 1/simulation.dt a period would be shorter than one step (refused by build()).
+MIN_RATE = 1.0
+MAX_RATE = 2000.0
 
 NODE_SPECS: tuple[ParamSpec, ...] = (
     node_spec("mode", "realtime", "", "'realtime': paced to the wall clock; 'fast': as fast as possible "
               "(or up to max_real_time_factor)", kind="choice", choices=MODES, runtime=False),
-    node_spec("publish_rate", 200.0, "Hz", "rate (simulation time) of every state topic; rounded to a whole "
-              "number of integration steps", 0.0, 2000.0, lo_open=True),
-    node_spec("clock_rate", 200.0, "Hz", "rate (simulation time) of /clock, at most publish_rate", 0.0, 2000.0,
-              lo_open=True),
+    node_spec("publish_rate", 200.0, "Hz", "rate (simulation time) of every state topic, at most "
+              "1/simulation.dt; rounded to a whole number of integration steps", MIN_RATE, MAX_RATE),
+    node_spec("clock_rate", 200.0, "Hz", "rate (simulation time) of /clock, at most 1/simulation.dt; rounded to a "
+              "whole number of integration steps", MIN_RATE, MAX_RATE),
     node_spec("max_real_time_factor", 0.0, "", "fast mode: cap on simulated/wall time (0: no cap)", 0.0, 1e6),
     node_spec("command_timeout", 0.5, "s", "a steering command older than this (simulation time since "
               "reception) is stale: the reference ramps to 0", 0.0, 1e4, lo_open=True),
@@ -149,10 +154,10 @@ def build(values: Mapping[str, Any]) -> tuple[Config, SimSettings]:
     node = {s.key: values[s.key] for s in NODE_SPECS}
     for key in ("publish_rate", "clock_rate"):
         if node[key] * dt > 1.0 + 1e-9:
-            raise ConfigError(f"{key} = {node[key]!r} Hz is above 1/simulation.dt = {1.0 / dt:g} Hz: "
-                              f"allowed (0, {1.0 / dt:g}] Hz")
+            raise ConfigError(f"{key} = {node[key]!r} is above 1/simulation.dt = {1.0 / dt:g} Hz: "
+                              f"allowed [{MIN_RATE:g}, {min(MAX_RATE, 1.0 / dt):g}] Hz")
     spp = max(1, round(1.0 / (node["publish_rate"] * dt)))
-    spc = max(spp, round(1.0 / (node["clock_rate"] * dt)))
+    spc = max(1, round(1.0 / (node["clock_rate"] * dt)))
     return cfg, SimSettings(steps_per_publish=spp, steps_per_clock=spc, **node)
 
 
@@ -199,6 +204,8 @@ class ChassisSim(ParameterNode):
         self._diag_cpu = time.process_time()
         self._next_diag = self._diag_wall + st.diagnostics_period
         self._reschedule = True
+        self._next_state = self.vehicle.steps + st.steps_per_publish  # step counts of the next publications
+        self._next_clock = self.vehicle.steps + st.steps_per_clock
         self._last_stale = False
         self.done = False
         self.get_logger().info(self._summary())
@@ -261,17 +268,22 @@ class ChassisSim(ParameterNode):
         self.gate.ramp_rate = st.stale_ramp_rate
         if abs(self.gate.current).max(initial=0.0) > st.steer_limit:
             self.gate.current = np.clip(self.gate.current, -st.steer_limit, st.steer_limit)
-        if st.steps_per_publish != self.st.steps_per_publish or st.max_real_time_factor != \
-                self.st.max_real_time_factor:
+        if (st.steps_per_publish, st.steps_per_clock, st.max_real_time_factor) != \
+                (self.st.steps_per_publish, self.st.steps_per_clock, self.st.max_real_time_factor):
+            # a new rate takes effect with the next cycle: the next publication is due at most one
+            # new period from now, and the real-time schedule is re-anchored
+            steps = self.vehicle.steps
+            self._next_state = min(self._next_state, steps + st.steps_per_publish)
+            self._next_clock = min(self._next_clock, steps + st.steps_per_clock)
             self._reschedule = True
         self.cfg, self.st = cfg, st
 
     # -- subscriptions and services -----------------------------------------------------------
     def _on_command(self, msg: SteeringCommand) -> None:
-        reason = self.gate.offer(self.sim_time, msg.steer_reference)
-        if reason is not None:
+        refusal = self.gate.offer(self.sim_time, msg.steer_reference)
+        if refusal is not None:
             self._period_refused += 1
-            self.get_logger().warning(f"steering command refused ({self.gate.refused} so far): {reason}",
+            self.get_logger().warning(f"steering command refused ({self.gate.refused} so far): {refusal.text}",
                                       throttle_duration_sec=1.0)
             return
         if self._last_stale:
@@ -306,8 +318,10 @@ class ChassisSim(ParameterNode):
             self.get_logger().error(f"numerical failure: {self.vehicle.last_failure}"
                                     + (f" ({n} in this cycle)" if n > 1 else ""))
 
-    def cycle(self) -> None:
-        """One publish period: apply the steering reference, integrate, publish."""
+    def cycle(self) -> bool:
+        """One cycle: apply the steering reference, integrate to the next publication that is due
+        (state topics every ``steps_per_publish`` steps, /clock every ``steps_per_clock``), publish
+        what is due. Returns whether the state topics were published."""
         v = self.vehicle
         t = v.time
         ref = self.gate.update(t)
@@ -317,14 +331,26 @@ class ChassisSim(ParameterNode):
                 f"steering command stale at t = {t:.3f} s (none valid for {self.gate.timeout:g} s): "
                 f"reference ramps to 0 at {self.gate.ramp_rate:g} rad/s")
         v.set_reference(ref)
-        self._note_recoveries(v.advance(self.st.steps_per_publish))
-        self.cycles += 1
-        self._publish()
+        n = max(1, min(self._next_state, self._next_clock) - v.steps)
+        self._note_recoveries(v.advance(n))
+        states = v.steps >= self._next_state
+        clock = v.steps >= self._next_clock
+        if states:
+            self.cycles += 1
+            self._next_state = v.steps + self.st.steps_per_publish
+        if clock:
+            self._next_clock = v.steps + self.st.steps_per_clock
+        self._publish(states=states, clock=clock)
         if self.st.duration and v.time >= self.st.duration - 1e-12:
             self.done = True
+        return states
 
-    def _publish(self) -> None:
+    def _publish(self, states: bool = True, clock: bool = True) -> None:
         v = self.vehicle
+        if not states:
+            if clock:
+                self.pub_clock.publish(convert.clock_msg(v.time))
+            return
         n_rec = v.recoveries
         fy, fnes = v.outputs()
         self._note_recoveries(v.recoveries - n_rec)
@@ -337,7 +363,7 @@ class ChassisSim(ParameterNode):
         self.pub_body.publish(b["body"])
         self.pub_pose.publish(b["pose"])
         self.pub_twist.publish(b["twist"])
-        if v.steps % self.st.steps_per_clock < self.st.steps_per_publish:
+        if clock:
             self.pub_clock.publish(b["clock"])
 
     # -- diagnostics ---------------------------------------------------------------------------
@@ -364,6 +390,7 @@ class ChassisSim(ParameterNode):
         timing: dict[str, Any] = {"mode": st.mode, "real_time_factor": rtf, "cycles": self.cycles,
                                   "cpu_percent": 100.0 * cpu_frac,
                                   "publish_rate": 1.0 / (st.steps_per_publish * self.cfg.simulation.dt),
+                                  "clock_rate": 1.0 / (st.steps_per_clock * self.cfg.simulation.dt),
                                   "overruns": self.overruns, "resyncs": self.resyncs}
         timing_level, timing_msg = "OK", f"real-time factor {rtf:.3g}"
         if st.mode == "realtime":
@@ -393,6 +420,7 @@ class ChassisSim(ParameterNode):
             convert.diagnostic_status(f"{NODE_NAME}: steering command", cmd_level, cmd_msg, {
                 "received": g.received, "accepted": g.accepted, "refused": g.refused,
                 "refused_nonfinite": g.refused_nonfinite, "refused_out_of_range": g.refused_range,
+                "refused_wrong_length": g.refused_length,
                 "last_refusal": g.last_refusal or "none", "stale": g.stale, "stale_events": g.stale_events,
                 "age": g.age(t), "command_timeout": g.timeout, "steer_limit": g.steer_limit,
                 "reference": list(g.current)}),
@@ -499,15 +527,16 @@ class ChassisSim(ParameterNode):
                 self.publish_diagnostics(now)
 
     def _run_realtime(self, executor: Executor, stop: StopFlag) -> None:
-        wall0, k = time.monotonic(), 0
+        # deadline of a cycle: the wall time at which its simulation time is due (t0 + t_sim - t_sim0)
+        wall0, sim0 = time.monotonic(), self.sim_time
         while not stop and not self.done and rclpy.ok():
-            if self._reschedule:
-                wall0, k = time.monotonic(), 0
+            if self._reschedule:  # a rate change: the new schedule starts now
+                wall0, sim0 = time.monotonic(), self.sim_time
                 self._reschedule = False
-            period = self.st.steps_per_publish * self.cfg.simulation.dt
+            t_before = self.sim_time
             self.cycle()
-            k += 1
-            deadline = wall0 + k * period
+            period = self.sim_time - t_before
+            deadline = wall0 + (self.sim_time - sim0)
             now = time.monotonic()
             late = now - deadline
             if late > period:
@@ -515,14 +544,14 @@ class ChassisSim(ParameterNode):
                 self._period_overruns += 1
                 if late > MAX_LAG:
                     self.resyncs += 1
-                    wall0, k = now, 0
+                    wall0, sim0 = now, self.sim_time
                     deadline = now
                     self.get_logger().warning(f"{late:.3f} s behind real time: schedule re-anchored",
                                               throttle_duration_sec=5.0)
             if now >= self._next_diag:
                 self.publish_diagnostics(now)
             spin_ready(executor)
-            while not stop:
+            while not stop and not self._reschedule:  # a rate change ends the wait: it applies now
                 rem = deadline - time.monotonic()
                 if rem <= 0.0:
                     break
