@@ -1,62 +1,46 @@
-"""The ``shimmy`` command line (ROS-free except where a subcommand starts the node suite).
+"""The ``shimmy`` command line: one registry of commands (:data:`COMMANDS`).
 
-Every subcommand takes ``--config FILE`` (plain or ROS params-file YAML), repeated
-``--set key=value`` overrides with the YAML keys (``--set simulation.speed=25``,
-``--set nes.enabled=[false,false,false,false]``) and ``--json`` for machine-readable output on
-stdout. ``shimmy config`` lists every key with its unit and range.
+Each command is an object with ``name``, ``help``, ``add_arguments(parser)`` and
+``main(args) -> int`` (:class:`shimmy_ros.cli_common.Command`, as ros2cli verbs); the shared options
+(``--config FILE``, repeated ``--set key=value``, ``--json``, ``--out``, ``--no-progress``), the
+output and the progress bar are in :mod:`shimmy_ros.cli_common`. A new command is one line in
+:data:`COMMANDS` (docs/architecture.md, "Adding a command"). ``shimmy config`` lists every
+configuration key with its unit and range. ROS-free except ``run-experiment`` (and ``demo``,
+which runs it), which start the node suite.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from shimmy_ros.cli_common import (
+    Command,
+    CommandLike,
+    add_config_arguments,
+    add_output_arguments,
+    emit,
+    load_cfg,
+    make_parser,
+    progress,
+    run,
+)
 from shimmy_ros.core.errors import ShimmyError
-from shimmy_ros.core.params import SCHEMA, Config, config_to_yaml, load_config, parse_set
+from shimmy_ros.core.params import SCHEMA, config_to_yaml
 
 DEFAULT_OUT = Path("out")
 
 
-def _common(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("configuration")
-    g.add_argument("--config", metavar="FILE", help="YAML configuration (plain, or the ROS params file "
-                   "config/shimmy.yaml); default: built-in defaults (= config/shimmy.yaml)")
-    g.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
-                   help="override one key, e.g. --set simulation.speed=25 (repeatable; see `shimmy config`)")
-    p.add_argument("--json", action="store_true", help="print machine-readable JSON on stdout")
-
-
-def _cfg(args: argparse.Namespace) -> Config:
-    return load_config(args.config, parse_set(args.set))
-
-
-def _emit(args: argparse.Namespace, data: dict[str, Any], text: str) -> None:
-    if args.json:
-        json.dump(data, sys.stdout, indent=2, default=_json_default)
-        sys.stdout.write("\n")
-    else:
-        print(text)
-
-
-def _json_default(o: object) -> object:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(type(o))
-
-
 # ---------------------------------------------------------------------------------------------
 def cmd_config(args: argparse.Namespace) -> int:
-    cfg = _cfg(args)
+    cfg = load_cfg(args)
     if args.dump:
         sys.stdout.write(config_to_yaml(cfg))
         return 0
@@ -73,7 +57,7 @@ def cmd_config(args: argparse.Namespace) -> int:
               else str(v))
         lines.append(f"{r['key']:32} {vs:>14}  {r['unit']:10} {r['range']}; {r['description']}"
                      + (" [runtime]" if r["runtime"] else ""))
-    _emit(args, {"source": cfg.source, "parameters": rows}, "\n".join(lines))
+    emit(args, {"source": cfg.source, "parameters": rows}, "\n".join(lines))
     return 0
 
 
@@ -92,7 +76,7 @@ def parameter_table_markdown() -> str:
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from shimmy_ros.core.calibrate import calibrate
 
-    cfg = _cfg(args)
+    cfg = load_cfg(args)
     cal = calibrate(cfg, args.method)
     text = (f"calibration ({cal.method}): mu*F_z = {cal.mu_Fz:.2f} N -> tyre.mu = {cal.mu:.6f} "
             f"for tyre.F_z = {cal.F_z:.1f} N\n"
@@ -101,7 +85,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             f"  model Hopf frequencies: {', '.join(f'{f:.3f}' for f in cal.hopf_frequencies)} Hz "
             f"(paper band: {cal.paper_band_hz[0]}-{cal.paper_band_hz[1]} Hz)\n"
             f"  use it: --set tyre.mu={cal.mu:.6f}")
-    _emit(args, cal.to_dict(), text)
+    emit(args, cal.to_dict(), text)
     return 0
 
 
@@ -116,7 +100,7 @@ def _parse_axis(text: str) -> tuple[str, np.ndarray]:
 def cmd_stability(args: argparse.Namespace) -> int:
     from shimmy_ros.core import stability as st
 
-    cfg = _cfg(args)
+    cfg = load_cfg(args)
     models = args.model or ["sws", "sws_nes", "fvm_no_nes", "fvm"]
     result: dict[str, Any] = {"config": cfg.source, "speed_range": [args.u_min, args.u_max], "models": {}}
     lines = [f"Hopf bifurcations for u in [{args.u_min:g}, {args.u_max:g}] m/s ({cfg.source}):"]
@@ -136,7 +120,7 @@ def cmd_stability(args: argparse.Namespace) -> int:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         chart_model = models[0]
-        with _progress(len(yv), "stability chart") as bar:
+        with progress(len(yv), "stability chart", args) as bar:
             chart = st.stability_chart(cfg, xk, xv, yk, yv, chart_model, progress=bar.update)
         from shimmy_ros.analysis.model_plots import plot_stability_chart
 
@@ -144,26 +128,8 @@ def cmd_stability(args: argparse.Namespace) -> int:
         (out / "stability_chart.json").write_text(json.dumps(chart.to_dict()))
         result["chart"] = {"png": str(png), "json": str(out / "stability_chart.json")}
         lines.append(f"  chart ({chart_model}, {xk} x {yk}): {png}")
-    _emit(args, result, "\n".join(lines))
+    emit(args, result, "\n".join(lines))
     return 0
-
-
-class _progress:
-    """tqdm on stderr (disabled when stderr is not a terminal and SHIMMY_PROGRESS is unset)."""
-
-    def __init__(self, total: int, desc: str) -> None:
-        import os
-
-        from tqdm import tqdm
-
-        disable = not (sys.stderr.isatty() or os.environ.get("SHIMMY_PROGRESS"))
-        self.bar = tqdm(total=total, desc=desc, file=sys.stderr, disable=disable, leave=False)
-
-    def __enter__(self) -> Any:
-        return self.bar
-
-    def __exit__(self, *exc: object) -> None:
-        self.bar.close()
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -173,7 +139,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from shimmy_ros.core.integrate import integrate_fvm, integrate_sws
     from shimmy_ros.core.vehicle import initial_state, state_views
 
-    cfg = _cfg(args)
+    cfg = load_cfg(args)
     u = cfg.simulation.speed
     dt = cfg.simulation.dt
     T = args.duration
@@ -242,7 +208,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                             title=f"{args.model.upper()} at u = {u:g} m/s")
     result["png"] = str(png)
     lines.append(f"  time history: {png}; CSV: {', '.join(r['csv'] for r in result['runs'].values())}")
-    _emit(args, result, "\n".join(lines))
+    emit(args, result, "\n".join(lines))
     return 0
 
 
@@ -258,25 +224,6 @@ DELEGATED: dict[str, tuple[str, str, str]] = {
 """Subcommands implemented elsewhere: ``shimmy NAME ARGS...`` calls ``module.func(ARGS)``."""
 
 
-def _run_delegated(name: str, rest: Sequence[str]) -> int:
-    import importlib
-
-    module, func, _ = DELEGATED[name]
-    import inspect
-
-    fn = getattr(importlib.import_module(module), func)
-    if "prog" in inspect.signature(fn).parameters:
-        return int(fn(list(rest), prog=f"shimmy {name}") or 0)
-    return int(fn(list(rest)) or 0)
-
-
-def _delegate(module: str, func: str = "main") -> Callable[[argparse.Namespace], int]:
-    def run(args: argparse.Namespace) -> int:  # reached only through build_parser().parse_args
-        return _run_delegated(args.command, args.rest)
-
-    return run
-
-
 def cmd_demo(args: argparse.Namespace) -> int:
     """Main job: stability summary, SWS with and without NES, then the default experiment."""
     base = ["--out", args.out] + sum((["--set", s] for s in args.set), []) + (
@@ -285,44 +232,35 @@ def cmd_demo(args: argparse.Namespace) -> int:
     rc = rc or main(["simulate", "--model", "sws", "--nes", "both", "--duration", "40"] + base)
     rc = rc or main(["simulate", "--model", "fvm", "--nes", "both", "--duration", "40"] + base)
     if rc == 0 and not args.no_experiment:
-        rc = _run_delegated("run-experiment", ["--out", args.out])
+        rc = main(["run-experiment", "--out", args.out])
     if rc == 0:
         report_args = ["--out", str(Path(args.out) / "report")]
         if not args.no_experiment:
             report_args += ["--experiment", str(Path(args.out) / "demo")]
-        rc = _run_delegated("report", report_args)
+        rc = main(["report", *report_args])
     if rc == 0:
         print(f"\ndemo done: results in {args.out}/ (report: {args.out}/report/report.md), recordings in bags/")
     return rc
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="shimmy",
-        description="Wheel shimmy of a by-wire chassis with nonlinear energy sinks (NES): stability, "
-                    "simulation, calibration, recordings and analysis. The ROS 2 nodes are separate "
-                    "executables (chassis_sim, shimmy_estimator, steer_by_wire, recorder, bringup).",
-        epilog="Examples:\n  shimmy stability --default-chart\n"
-               "  shimmy simulate --model fvm --nes both --set simulation.speed=20\n"
-               "  shimmy calibrate --json\n  shimmy config\n"
-               "Units are SI; `shimmy config` lists every key, its unit and allowed range.",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    c = sub.add_parser("config", help="list every configuration key with value, unit and range")
-    _common(c)
+# -- the commands of this module -------------------------------------------------------------------
+def _config_arguments(c: argparse.ArgumentParser) -> None:
+    add_config_arguments(c)
+    add_output_arguments(c, out=None, progress_option=False)
     c.add_argument("--dump", action="store_true", help="print the effective configuration as plain YAML")
     c.add_argument("--markdown", action="store_true", help="print the parameter table of the README")
-    c.set_defaults(func=cmd_config)
 
-    c = sub.add_parser("calibrate", help="calibrate mu*F_z against the paper's Hopf speeds (14, 33 m/s)")
-    _common(c)
+
+def _calibrate_arguments(c: argparse.ArgumentParser) -> None:
+    add_config_arguments(c)
+    add_output_arguments(c, out=None, progress_option=False)
     c.add_argument("--method", choices=("lsq", "lower"), default="lsq",
                    help="lsq: least-squares fit of both speeds on log u (default); lower: hit 14 m/s exactly")
-    c.set_defaults(func=cmd_calibrate)
 
-    c = sub.add_parser("stability", help="Hopf speeds and frequencies; stability chart (PNG + JSON)")
-    _common(c)
+
+def _stability_arguments(c: argparse.ArgumentParser) -> None:
+    add_config_arguments(c)
+    add_output_arguments(c, str(DEFAULT_OUT))
     c.add_argument("--model", action="append", choices=("sws", "sws_nes", "fvm", "fvm_no_nes"),
                    help="model(s) to analyse (repeatable; default all four)")
     c.add_argument("--u-min", type=float, default=0.5, help="lowest speed [m/s] (default 0.5)")
@@ -331,48 +269,104 @@ def build_parser() -> argparse.ArgumentParser:
                    help="two axes of a stability chart, e.g. --chart simulation.speed:1:50:80 "
                         "--chart wheel.K_w:4000:18000:50 (first --model is charted)")
     c.add_argument("--default-chart", action="store_true", help="the chart u x K_w (as Fig. 3c)")
-    c.add_argument("--out", default=str(DEFAULT_OUT), help="output folder (default out/)")
-    c.set_defaults(func=cmd_stability)
 
-    c = sub.add_parser("simulate", help="simulate SWS or full vehicle with/without NES: amplitudes, CSV, PNG")
-    _common(c)
+
+def _simulate_arguments(c: argparse.ArgumentParser) -> None:
+    add_config_arguments(c)
+    add_output_arguments(c, str(DEFAULT_OUT), progress_option=False)
     c.add_argument("--model", choices=("sws", "fvm"), default="sws", help="single wheel or full vehicle")
     c.add_argument("--nes", choices=("nes", "no_nes", "both"), default="both", help="NES on, off or both runs")
     c.add_argument("--duration", type=float, default=60.0, help="simulated seconds (default 60)")
     c.add_argument("--window", type=float, default=10.0, help="final window for steady amplitudes [s]")
     c.add_argument("--theta0", type=float, default=None, help="initial steer angle (FL for fvm) [rad]")
     c.add_argument("--record-dt", type=float, default=1e-3, help="sampling of the written history [s]")
-    c.add_argument("--out", default=str(DEFAULT_OUT), help="output folder (default out/)")
-    c.set_defaults(func=cmd_simulate)
 
-    for name, (module, func, helptext) in DELEGATED.items():
-        c = sub.add_parser(name, help=helptext, add_help=False)
-        c.add_argument("rest", nargs=argparse.REMAINDER)
-        c.set_defaults(func=_delegate(module, func))
 
-    c = sub.add_parser("demo", help="the main job: stability, simulations, default experiment and report")
-    _common(c)
-    c.add_argument("--out", default=str(DEFAULT_OUT), help="output folder (default out/)")
+def _demo_arguments(c: argparse.ArgumentParser) -> None:
+    add_config_arguments(c)
+    add_output_arguments(c, str(DEFAULT_OUT), json_output=False, progress_option=False)
     c.add_argument("--no-experiment", action="store_true", help="skip the ROS experiment")
-    c.set_defaults(func=cmd_demo)
+
+
+def _recover_arguments(c: argparse.ArgumentParser) -> None:
+    from shimmy_ros.recording import recover
+
+    c.description, c.epilog = recover.DESCRIPTION, recover.EPILOG
+    recover.add_arguments(c)
+
+
+def _recover(args: argparse.Namespace) -> int:
+    from shimmy_ros.recording import recover
+
+    return recover.run(args)
+
+
+CONFIG = Command("config", "list every configuration key with value, unit and range", _config_arguments,
+                 cmd_config)
+CALIBRATE = Command("calibrate", "calibrate mu*F_z against the paper's Hopf speeds (14, 33 m/s)",
+                    _calibrate_arguments, cmd_calibrate)
+STABILITY = Command("stability", "Hopf speeds and frequencies; stability chart (PNG + JSON)", _stability_arguments,
+                    cmd_stability)
+SIMULATE = Command("simulate", "simulate SWS or full vehicle with/without NES: amplitudes, CSV, PNG",
+                   _simulate_arguments, cmd_simulate)
+RECOVER = Command("recover", "recover a recording cut off by a crash", _recover_arguments, _recover)
+DEMO = Command("demo", "the main job: stability, simulations, default experiment and report", _demo_arguments,
+               cmd_demo)
+
+
+# -- the registry ----------------------------------------------------------------------------------
+COMMANDS: dict[str, str] = {
+    "config": "shimmy_ros.cli:CONFIG",
+    "calibrate": "shimmy_ros.cli:CALIBRATE",
+    "stability": "shimmy_ros.cli:STABILITY",
+    "simulate": "shimmy_ros.cli:SIMULATE",
+    "bifurcation": "shimmy_ros.analysis.cli:BIFURCATION",
+    "nes-study": "shimmy_ros.analysis.cli:NES_STUDY",
+    "analyse": "shimmy_ros.analysis.cli:ANALYSE",
+    "report": "shimmy_ros.analysis.cli:REPORT",
+    "run-experiment": "shimmy_ros.experiments:RUN_EXPERIMENT",
+    "recover": "shimmy_ros.cli:RECOVER",
+    "demo": "shimmy_ros.cli:DEMO",
+}
+"""``shimmy NAME`` → ``"module:ATTRIBUTE"`` of its command object (imported only when needed)."""
+
+
+def load_command(name: str) -> CommandLike:
+    """The command object registered as ``name``."""
+    module, attr = COMMANDS[name].split(":")
+    cmd: CommandLike = getattr(importlib.import_module(module), attr)
+    if cmd.name != name:
+        raise RuntimeError(f"COMMANDS[{name!r}] = {COMMANDS[name]} is the command {cmd.name!r}")
+    return cmd
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The ``shimmy`` parser with a subparser per registered command (``only``: just that one,
+    so that ``shimmy NAME`` imports only NAME's module)."""
+    p = argparse.ArgumentParser(
+        prog="shimmy",
+        description="Wheel shimmy of a by-wire chassis with nonlinear energy sinks (NES): stability, "
+                    "simulation, calibration, recordings and analysis. The ROS 2 nodes are separate "
+                    "executables (chassis_sim, shimmy_estimator, steer_by_wire, recorder, bringup).",
+        epilog="Examples:\n  shimmy stability --default-chart\n"
+               "  shimmy simulate --model fvm --nes both --set simulation.speed=20\n"
+               "  shimmy calibrate --json\n  shimmy config\n"
+               "Units are SI; `shimmy config` lists every key, its unit and allowed range. "
+               "`shimmy COMMAND --help` for each command.\n"
+               "Exit status: 0 ok, 1 failure at run time, 2 bad input.",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in ([only] if only is not None else COMMANDS):
+        cmd = load_command(name)
+        make_parser(cmd, parser=sub.add_parser(name, help=cmd.help))
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] in DELEGATED:  # their own parsers see every option, --help included
-        try:
-            return _run_delegated(argv[0], argv[1:])
-        except ShimmyError as err:
-            print(f"shimmy {argv[0]}: error: {err}", file=sys.stderr)
-            return 2
-    parser = build_parser()
+    parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else None)
     args = parser.parse_args(argv)
-    try:
-        return int(args.func(args))
-    except ShimmyError as err:
-        print(f"shimmy {args.command}: error: {err}", file=sys.stderr)
-        return 2
+    return run(load_command(args.command), args, f"shimmy {args.command}")
 
 
 if __name__ == "__main__":

@@ -6,8 +6,9 @@
 - `ros_subprocess_env()`: the environment for such a process (domain id, localhost discovery,
   a private ROS log directory, unbuffered output).
 - `RosProcess`: starts `scripts/ros-python ARGS` (which sources scripts/env.sh, so the child
-  finds rclpy and shimmy_msgs even where pytest itself was started without it), keeps its output
-  in a file, and stops it with SIGINT, then SIGKILL after a timeout.
+  finds rclpy and shimmy_msgs even where pytest itself was started without it) under the
+  project's process supervisor (`shimmy_ros.supervisor.Child`), keeps its output in a file, and
+  stops it with the supervisor's escalation SIGINT → SIGTERM → SIGKILL.
 """
 
 from __future__ import annotations
@@ -15,13 +16,12 @@ from __future__ import annotations
 import fcntl
 import itertools
 import os
-import signal
-import subprocess
 import tempfile
-import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO
+
+from shimmy_ros.supervisor import Child, Escalation
 
 ROOT = Path(__file__).resolve().parents[1]
 ROS_PYTHON = ROOT / "scripts" / "ros-python"
@@ -82,11 +82,13 @@ def ros_subprocess_env(domain_id: int, log_dir: Path, base: Mapping[str, str] | 
     return env
 
 
-class RosProcess:
-    """A Python process started through scripts/ros-python; use as a context manager.
+class RosProcess(Child):
+    """A Python process started through scripts/ros-python, supervised by
+    :class:`shimmy_ros.supervisor.Child`; use as a context manager.
 
     stdout and stderr go (merged) to `log_path`; `output()` reads it. Leaving the `with` block
-    stops the process if it is still running (SIGINT, then SIGKILL after `stop_timeout` s).
+    stops the process if it is still running with the supervisor's escalation: SIGINT, then
+    SIGTERM after `stop_timeout` s, then SIGKILL after as long again.
     """
 
     def __init__(
@@ -98,68 +100,23 @@ class RosProcess:
         cwd: Path = ROOT,
         stop_timeout: float = 10.0,
     ) -> None:
-        self.args = [str(ROS_PYTHON), *args]
-        self.log_path = log_path
         self.stop_timeout = stop_timeout
-        self.killed = False
-        self._log = open(log_path, "wb")  # closed in stop()
-        self.proc = subprocess.Popen(
-            self.args,
-            env=dict(env),
-            cwd=cwd,
-            stdin=subprocess.DEVNULL,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-        )
+        super().__init__(Path(log_path).stem, [str(ROS_PYTHON), *args], env=env, cwd=cwd, log_path=Path(log_path),
+                         new_session=False, escalation=self._escalation(stop_timeout))
+
+    @staticmethod
+    def _escalation(timeout: float) -> Escalation:
+        return Escalation(interrupt=timeout, terminate=timeout, kill=10.0)
 
     @property
-    def pid(self) -> int:
-        return self.proc.pid
+    def killed(self) -> bool:
+        """Whether the stop needed SIGTERM or SIGKILL."""
+        return self.forced
 
-    def poll(self) -> int | None:
-        return self.proc.poll()
-
-    def wait(self, timeout: float) -> int | None:
-        """Return code after waiting up to `timeout` s, None if it is still running."""
-        try:
-            return self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            return None
-
-    def wait_for_output(self, text: str, timeout: float) -> bool:
-        """Wait until `text` appears in the output (False on timeout or when the process ended)."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if text in self.output():
-                return True
-            if self.proc.poll() is not None:
-                return text in self.output()
-            time.sleep(0.05)
-        return False
-
-    def stop(self, timeout: float | None = None) -> int:
-        """Stop the process: SIGINT, wait, then SIGKILL. Returns the exit status.
-
-        `killed` tells whether SIGKILL was needed. A process that already ended keeps its code.
-        """
-        timeout = self.stop_timeout if timeout is None else timeout
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                self.killed = True
-                self.proc.kill()
-                self.proc.wait(timeout=10.0)
-        if not self._log.closed:
-            self._log.close()
-        assert self.proc.returncode is not None
-        return self.proc.returncode
-
-    def output(self) -> str:
-        if not self._log.closed:
-            self._log.flush()
-        return self.log_path.read_text(errors="replace")
+    def stop(self, timeout: float | None = None) -> int:  # type: ignore[override]
+        """Stop the process (SIGINT, SIGTERM, SIGKILL, `timeout` s apart). Returns the exit status;
+        a process that already ended keeps its code."""
+        return super().stop(self._escalation(self.stop_timeout if timeout is None else timeout))
 
     def __enter__(self) -> RosProcess:
         return self

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from shimmy_ros.analysis.bifurcation import SteadyStateRule, vehicle_bifurcation
-from shimmy_ros.analysis.pipeline import ros_available, run_experiment
 from shimmy_ros.core.params import load_config
+from shimmy_ros.experiments import ros_available, run_experiment
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import re
+import signal
 import subprocess
 import time
 from collections.abc import Callable
@@ -202,15 +203,19 @@ def test_fresh_process_imports_shimmy_msgs_through_ros_python(tmp_path: Path) ->
     assert int(out.stdout.strip()) > 4 * 5 * 8
 
 
-def test_ros_process_stop_escalates_to_sigkill(start_ros_python: Callable[..., RosProcess]) -> None:
-    code = "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print('ready'); time.sleep(60)"
+@pytest.mark.parametrize("ignored, expected",
+                         [(("SIGINT",), -signal.SIGTERM), (("SIGINT", "SIGTERM"), -signal.SIGKILL)])
+def test_ros_process_stop_escalates(start_ros_python: Callable[..., RosProcess], ignored: tuple[str, ...],
+                                    expected: int) -> None:
+    """The supervisor's escalation: SIGINT, then SIGTERM, then SIGKILL."""
+    code = ("import signal, time\n" + "".join(f"signal.signal(signal.{s}, signal.SIG_IGN)\n" for s in ignored)
+            + "print('ready', flush=True)\ntime.sleep(60)")
     proc = start_ros_python(["-c", code], name="stubborn")
     assert proc.wait_for_output("ready", timeout=30), proc.output()
-    t0 = time.monotonic()
     rc = proc.stop(timeout=1.0)
     assert proc.killed
-    assert rc == -9
-    assert time.monotonic() - t0 < 10
+    assert rc == expected
+    assert proc.signals_sent == ["SIGINT", "SIGTERM", "SIGKILL"][: len(ignored) + 1]
 
 
 PUBLISHER = r"""

@@ -478,20 +478,27 @@ def recover_bag(bag_dir: PathLike, *, keep_original: bool = True, compression: s
 # Command line
 
 
+DESCRIPTION = (
+    "Recover an MCAP recording whose writer was killed (no summary/footer): keep every "
+    "message of every complete, CRC-valid chunk, write a new indexed file and report what "
+    "was kept and discarded. Given a bag directory, recover each incomplete file in place "
+    "(the original is kept as <file>.incomplete) and rewrite metadata.yaml."
+)
+EPILOG = (
+    "exit status: 0 recovered (or nothing to do), 1 cannot recover (not MCAP, I/O error), "
+    "2 bad usage. Example: shimmy recover bags/shimmy_2025_01_01-12_00_00"
+)
+
+
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog=prog or "python -m shimmy_ros.recording.recover",
-        description=(
-            "Recover an MCAP recording whose writer was killed (no summary/footer): keep every "
-            "message of every complete, CRC-valid chunk, write a new indexed file and report what "
-            "was kept and discarded. Given a bag directory, recover each incomplete file in place "
-            "(the original is kept as <file>.incomplete) and rewrite metadata.yaml."
-        ),
-        epilog=(
-            "exit status: 0 recovered (or nothing to do), 1 cannot recover (not MCAP, I/O error), "
-            "2 bad usage. Example: python -m shimmy_ros.recording.recover bags/shimmy_2025_01_01-12_00_00"
-        ),
-    )
+    p = argparse.ArgumentParser(prog=prog or "python -m shimmy_ros.recording.recover", description=DESCRIPTION,
+                                epilog=EPILOG)
+    add_arguments(p)
+    return p
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``shimmy recover`` (registered in shimmy_ros/cli.py)."""
     p.add_argument("input", metavar="IN", help="an .mcap file or a bag directory")
     p.add_argument(
         "-o",
@@ -517,11 +524,14 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
         help="directory input: delete damaged originals instead of keeping <file>.incomplete",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="print only the one-line result")
-    return p
 
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
-    args = build_parser(prog).parse_args(argv)
+    return run(build_parser(prog).parse_args(argv))
+
+
+def run(args: argparse.Namespace) -> int:
+    """Body of ``shimmy recover`` with parsed options (exit status: see EPILOG)."""
     src = Path(args.input)
     try:
         if src.is_dir():
