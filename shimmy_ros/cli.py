@@ -212,18 +212,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-DELEGATED: dict[str, tuple[str, str, str]] = {
-    "recover": ("shimmy_ros.recording.recover", "main", "recover a recording cut off by a crash"),
-    "bifurcation": ("shimmy_ros.analysis.cli", "bifurcation_main", "bifurcation diagrams from the model"),
-    "nes-study": ("shimmy_ros.analysis.cli", "nes_study_main", "NES tuning and robustness maps"),
-    "analyse": ("shimmy_ros.analysis.cli", "analyse_main", "analyse a recording (bag directory or .mcap)"),
-    "report": ("shimmy_ros.analysis.cli", "report_main", "report: the project's numbers next to the paper's"),
-    "run-experiment": ("shimmy_ros.analysis.pipeline", "main",
-                       "run a scripted experiment on the ROS nodes, record it, analyse it"),
-}
-"""Subcommands implemented elsewhere: ``shimmy NAME ARGS...`` calls ``module.func(ARGS)``."""
-
-
 def cmd_demo(args: argparse.Namespace) -> int:
     """Main job: stability summary, SWS with and without NES, then the default experiment."""
     base = ["--out", args.out] + sum((["--set", s] for s in args.set), []) + (
