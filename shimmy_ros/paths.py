@@ -21,11 +21,13 @@ import os
 from functools import lru_cache
 from pathlib import Path
 
+from shimmy_ros.core.errors import ShimmyError
+
 PACKAGE = "shimmy_ros"
 _PKG_DIR = Path(__file__).resolve().parent
 
 
-class DataFileNotFound(FileNotFoundError):
+class DataFileNotFound(ShimmyError, FileNotFoundError):
     """A data file of the package is missing from every place looked at (named in the message)."""
 
 

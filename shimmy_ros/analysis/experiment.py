@@ -43,8 +43,7 @@ from shimmy_ros.analysis.errors import ExperimentError
 from shimmy_ros.core.errors import KickRefused
 from shimmy_ros.core.params import WHEELS, Config
 from shimmy_ros.core.vehicle import VehicleSim
-
-DEFAULT_FILE = Path(__file__).resolve().parents[2] / "config" / "experiment.yaml"
+from shimmy_ros.paths import default_experiment_file
 
 
 @dataclass(frozen=True)
@@ -227,7 +226,7 @@ def experiment_from_dict(name: str, d: Mapping[str, Any], source: str = "") -> E
 def load_experiment(path: str | Path | None = None, name: str | None = None) -> Experiment:
     """Experiment ``name`` (default: the file's ``default``) of a YAML file (default:
     ``config/experiment.yaml`` of the repository)."""
-    p = Path(path) if path is not None else DEFAULT_FILE
+    p = Path(path) if path is not None else default_experiment_file()
     try:
         data = yaml.safe_load(p.read_text())
     except OSError as err:
@@ -244,7 +243,7 @@ def load_experiment(path: str | Path | None = None, name: str | None = None) -> 
 
 
 def experiment_names(path: str | Path | None = None) -> list[str]:
-    p = Path(path) if path is not None else DEFAULT_FILE
+    p = Path(path) if path is not None else default_experiment_file()
     data = yaml.safe_load(p.read_text()) or {}
     return sorted((data.get("experiments") or {}).keys())
 
