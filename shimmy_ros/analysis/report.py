@@ -291,14 +291,19 @@ def build_report(cfg: Config, out_dir: str | Path = "out/report", settings: Repo
     return Report(path, num, figs, dt)
 
 
-def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Path], out: Path) -> list[str]:
-    P = PAPER
-    cal = n["calibration"]
-    hs = n["hopf"]
+def _section_title() -> list[str]:
+    """Title and the paper the numbers are compared with."""
     L: list[str] = ["# shimmy_ros: the model's numbers next to the paper's", "",
                     "Paper: Lu, Habib, Wu, Ren, Yan, *Nonlinear Dynamics* 2024 (equations corrected as in "
-                    "`model-notes.md`: restoring tyre moment, `+l·F_NES` on the wheel, outer arctan of the "
+                    "`docs/model.md`: restoring tyre moment, `+l·F_NES` on the wheel, outer arctan of the "
                     "Magic Formula, `F_y = −Fmf(α)` on the body).", ""]
+    return L
+
+
+def _section_calibration(n: dict[str, Any]) -> list[str]:
+    """The μF_z calibration in use."""
+    L: list[str] = []
+    cal = n["calibration"]
     L += ["## Calibration used", "",
           f"μF_z = {cal['mu_Fz']:.2f} N (μ = {cal['mu']:.6f}, F_z = {cal['F_z']:.1f} N = static front load; "
           f"moment arm d = `{cal['moment_arm']}`). "
@@ -306,7 +311,15 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
              f"(`shimmy calibrate`, μF_z = {cal['lsq_mu_Fz']:.2f} N). " if cal["is_default_lsq"] else
              f"**Not** the default least-squares calibration (which gives μF_z = {cal['lsq_mu_Fz']:.2f} N). ")
           + "The paper gives neither μ nor F_z, and no single μF_z puts both Hopf speeds at 14 and 33 m/s "
-          "(model notes), hence the compromise.", ""]
+          "(docs/model.md), hence the compromise.", ""]
+    return L
+
+
+def _section_hopf(n: dict[str, Any]) -> list[str]:
+    """Linear Hopf speeds and frequencies of every model next to the paper's."""
+    L: list[str] = []
+    P = PAPER
+    hs = n["hopf"]
     L += ["## Hopf bifurcations (Sect. 2.2-2.3, Fig. 4)", "",
           "| model | loss of stability | regain | paper |", "|---|---|---|---|"]
     names = {"sws": "SWS without NES", "sws_nes": "SWS with NES", "fvm": "full vehicle, 4 NES",
@@ -326,8 +339,18 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
           "least-squares μF_z splits the error between both ends (one parameter cannot fit two speeds). "
           f"The Hopf frequencies ({hs['sws'][0]['frequency']:.2f}–{hs['sws'][-1]['frequency']:.2f} Hz) lie "
           f"{_band_text([h['frequency'] for h in hs['sws']], P['band_hz'])} "
-          "the paper's 5.9–6.2 Hz band, which no μF_z reproduces exactly (model notes). The NES barely moves the "
+          "the paper's 5.9–6.2 Hz band, which no μF_z reproduces exactly (docs/model.md). The NES barely moves the "
           "linear stability boundary, as the paper states (Sect. 3.1).", ""]
+    return L
+
+
+def _section_limit_cycles(n: dict[str, Any], st: ReportSettings) -> list[str]:
+    """LCO, ε, amplitude reduction, coexistence and basin boundary (Fig. 4, 7a)."""
+    L: list[str] = []
+    P = PAPER
+    hs = n["hopf"]
+    lo = hs["sws"][0]["speed"] if hs["sws"] else float("nan")
+    hi = hs["sws"][-1]["speed"] if hs["sws"] else float("nan")
     lco = n.get("lco", {})
     L += ["## Limit cycles and the NES (Fig. 4, 7a; Eq. 23-24)", "",
           f"Bifurcation diagram over {len(st.speeds)} speeds ({min(st.speeds):g}–{max(st.speeds):g} m/s), "
@@ -375,6 +398,12 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
               f"follow the calibrated Hopf speeds ({lo:.2f}–{hi:.2f} m/s instead of the paper's "
               f"{P['hopf_speeds'][0]:g}–{P['hopf_speeds'][1]:g} m/s), so Fig. 4a is matched in shape, not point by "
               "point.", ""]
+    return L
+
+
+def _section_nes_grid(n: dict[str, Any]) -> list[str]:
+    """ε over the NES parameters (Figs. 10-11)."""
+    L: list[str] = []
     g = n["nes_grid"]
     b = g["best"]
     L += ["## NES parameters (Sect. 3.2.1, 3.3; Figs. 10-11)", "",
@@ -390,6 +419,13 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
           f"{g['low_fraction_by_omega'][0]:.2f} at the smallest to {g['low_fraction_by_omega'][-1]:.2f} at the "
           "largest ω_s² (mean over ζ_s): the trade-off between amplitude and basin size the paper optimises "
           "(Figs. 10-11, targets A_s, A_BOA, isola range; only the first two have analogues here).", ""]
+    return L
+
+
+def _section_robustness(n: dict[str, Any]) -> list[str]:
+    """Tolerance of the NES to δk_s and δζ_s (Fig. 12)."""
+    L: list[str] = []
+    P = PAPER
     r = n["robustness"]
     tk = r["delta_k_s"]["tolerance"]
     ck = r["delta_k_s"]["critical"]
@@ -403,6 +439,12 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
           "", "Grid resolution limits these bounds (see `robustness.csv`). Past the critical δk_s the run ends on "
           f"the high LCO (ε = {_f(r['delta_k_s']['eps_first_bad'], '.2f')} at the first failing value): the low "
           "solution is lost, which the paper explains by its merging with the isola.", ""]
+    return L
+
+
+def _section_vehicle(n: dict[str, Any]) -> list[str]:
+    """Full-vehicle amplitudes without and with NES (Fig. 14-15)."""
+    L: list[str] = []
     v = n["vehicle"]
     L += ["## Full vehicle (Sect. 4.2, Fig. 14-15)", ""]
     if "no_nes" in v and "nes" in v:
@@ -430,7 +472,7 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
                  + " with the calibrated μ, so the rear wheels shimmy only as driven through the body (v_y, ω_z) "
                  "and stay below the front ones. The paper's larger rear shimmy must come from loads or tyre "
                  "parameters it does not give, or from its Eq. 26 (±d_T ω_z on front/rear, corrected here to "
-                 "left/right as the model notes require)."
+                 "left/right as docs/model.md explains)."
                  if front_gt else "Consistent with the paper."),
               f"- With NES, the front NES strokes {'exceed' if c['stroke_FL'] > c['stroke_RL'] else 'do not exceed'} "
               f"the rear ones ({1e3 * c['stroke_FL']:.2f} vs {1e3 * c['stroke_RL']:.2f} mm). Paper: the front NES "
@@ -439,6 +481,12 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
               "- As in the paper, the NES reduces the body oscillations (v_y, ω_z) together with the wheel "
               "shimmy on the low solution, and the high solution coexists (large initial disturbance)."]
     L += [""]
+    return L
+
+
+def _section_figures(figs: list[Path], out: Path) -> list[str]:
+    """The figures with their captions."""
+    L: list[str] = []
     L += ["## Figures", ""]
     captions = {"bifurcation_sws.png": "Single-wheel bifurcation diagram (Fig. 4a / 7a); stars: converged "
                                        "front-left amplitudes of the recorded experiment (full vehicle)",
@@ -456,3 +504,9 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
     for f in figs:
         L += [f"### {captions.get(f.name, f.name)}", "", f"![{f.name}]({f.relative_to(out)})", ""]
     return L
+
+
+def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Path], out: Path) -> list[str]:
+    """The report's Markdown lines, one function per section."""
+    return (_section_title() + _section_calibration(n) + _section_hopf(n) + _section_limit_cycles(n, st)
+            + _section_nes_grid(n) + _section_robustness(n) + _section_vehicle(n) + _section_figures(figs, out))
