@@ -1,0 +1,408 @@
+"""``shimmy nes-optimise``: the paper's NES design against the global dynamics (Sect. 3.2-3.4).
+
+* ε minimisation at u = 20 m/s over (ω_s, ζ_s) by Nelder-Mead from several starts (Sect. 3.2.1;
+  paper: ε_min = 0.09 at ω_s ≈ 2.4e4, ζ_s = 9);
+* maps of the six targets A_s, A_dis, A_BOA, u_is,min, u_is,max, Δu_is over (ω_s², ζ_s)
+  (Figs. 10-11; paper: optimum ω_s² ≈ 556e6 with ζ_s = 3.9 (Fig. 10) and 12.0 (Fig. 11)), tiled on
+  the sweep engine (:mod:`shimmy_ros.analysis.sweep`), each grid optimum refined by Nelder-Mead;
+* the step check: the targets at the grid optima and on a sub-grid recomputed at half the step;
+* robustness (Eq. 25, Fig. 12): critical δk_s and δζ_s at several speeds by bisection to 1 %.
+
+Definitions of the targets: :mod:`shimmy_ros.analysis.targets` and docs/nes_design.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shimmy_ros.analysis.errors import AnalysisError
+from shimmy_ros.analysis.sweep import SweepEngine, SweepError
+from shimmy_ros.analysis.tables import Table, write_json
+from shimmy_ros.analysis.targets import (
+    PAPER_OPTIMA,
+    SENSE,
+    TARGET_UNITS,
+    TARGETS,
+    TargetRule,
+    compute_targets,
+    critical_uncertainty,
+    minimise_epsilon,
+    reference_amplitude,
+    refine_target,
+)
+from shimmy_ros.core.params import Config
+
+DEFAULT_OMEGA_S2 = (1e8, 3.0e9)  # 1/(m s)^2, log-spaced
+DEFAULT_ZETA_S = (1.0, 18.0)  # 1/s, linear
+DEFAULT_STARTS = ((2.4e4, 9.0), (1.5e4, 4.0), (3.5e4, 14.0), (2.0e4, 2.0))  # (ω_s, ζ_s)
+DEFAULT_ROBUST_SPEEDS = (16.0, 20.0, 24.0)
+MAP_VALUES = TARGETS + ("epsilon", "A_high")
+MAP_FLAGS = ("low_exists", "boa_censored", "u_min_censored", "u_max_censored")
+
+
+def check_axes(omega_s2: np.ndarray, zeta_s: np.ndarray) -> None:
+    """One clear error for an empty or out-of-range map axis."""
+    if omega_s2.size == 0:
+        raise SweepError("omega_s2 grid is empty: give at least one value > 0 [1/(m s)^2]")
+    if zeta_s.size == 0:
+        raise SweepError("zeta_s grid is empty: give at least one value >= 0 [1/s]")
+    bad = omega_s2[~(np.isfinite(omega_s2) & (omega_s2 > 0))]
+    if bad.size:
+        raise SweepError(f"omega_s2 = {bad[0]:g} 1/(m s)^2 is out of range: allowed > 0")
+    bad = zeta_s[~(np.isfinite(zeta_s) & (zeta_s >= 0))]
+    if bad.size:
+        raise SweepError(f"zeta_s = {bad[0]:g} 1/s is out of range: allowed >= 0")
+
+
+def target_tile(cfg: Config, omega_s2: list[float], zeta_s: list[float], speed: float,
+                rule: dict[str, Any], a_ref: float) -> dict[str, np.ndarray]:
+    """One tile of the map (a module-level function, so that Dask workers can import it)."""
+    r = compute_targets(cfg, omega_s2, zeta_s, speed, TargetRule.from_dict(rule), a_ref)
+    return r.to_arrays()
+
+
+@dataclass
+class TargetMaps:
+    """The six targets (and ε, A_high, flags) on the grid ω_s² (rows) × ζ_s (columns)."""
+
+    speed: float
+    omega_s2: np.ndarray
+    zeta_s: np.ndarray
+    values: dict[str, np.ndarray]  # (nW, nZ) each
+    rule: TargetRule
+    a_ref: float
+    engine: str = ""
+    seconds: float = 0.0
+    tiles: dict[str, int] = field(default_factory=dict)
+    refined: dict[str, dict[str, Any]] = field(default_factory=dict)
+    step_check: dict[str, Any] = field(default_factory=dict)
+
+    def best(self, target: str) -> dict[str, Any]:
+        """Grid optimum of ``target`` (sense of :data:`SENSE`; NaN cells never win)."""
+        v = self.values[target]
+        key = np.where(np.isfinite(v), v if SENSE[target] == "min" else -v, np.inf)
+        i, j = np.unravel_index(int(np.argmin(key)), v.shape)
+        return {"target": target, "omega_s2": float(self.omega_s2[i]), "zeta_s": float(self.zeta_s[j]),
+                "value": float(v[i, j]), "i": int(i), "j": int(j),
+                "on_edge": bool(i in (0, v.shape[0] - 1) or j in (0, v.shape[1] - 1))}
+
+    def table(self) -> Table:
+        rows = []
+        for i, w in enumerate(self.omega_s2):
+            for j, z in enumerate(self.zeta_s):
+                row: dict[str, Any] = {"omega_s2": float(w), "zeta_s": float(z)}
+                for k, a in self.values.items():
+                    row[k] = float(a[i, j])
+                rows.append(row)
+        return Table.from_rows(rows, {k: u for k, u in TARGET_UNITS.items() if u} | {"A_high": "rad"})
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": "nes_target_maps", "speed": self.speed, "omega_s2": self.omega_s2, "zeta_s": self.zeta_s,
+                "values": self.values, "rule": self.rule.to_dict(), "dt": self.rule.dt, "a_ref": self.a_ref,
+                "engine": self.engine, "seconds": self.seconds, "tiles": self.tiles,
+                "best": {t: self.best(t) for t in TARGETS}, "refined": self.refined,
+                "step_check": self.step_check, "paper": PAPER_OPTIMA, "units": TARGET_UNITS}
+
+
+def target_maps(cfg: Config, omega_s2: np.ndarray, zeta_s: np.ndarray, speed: float = 20.0,
+                rule: TargetRule | None = None, engine: SweepEngine | None = None,
+                tile_size: int | None = None) -> TargetMaps:
+    """All six targets on the grid ``omega_s2 × zeta_s``; one tile = ``tile_size`` grid points
+    (default: one ω_s² row)."""
+    rule = rule or TargetRule()
+    w2 = np.asarray(omega_s2, dtype=float).ravel()
+    zs = np.asarray(zeta_s, dtype=float).ravel()
+    check_axes(w2, zs)
+    engine = engine or SweepEngine(serial=True, progress=False)
+    a_ref = reference_amplitude(cfg, speed, rule)
+    W, Z = np.meshgrid(w2, zs, indexing="ij")
+    fw, fz = W.ravel(), Z.ravel()
+    ts = int(tile_size or zs.size)
+    if ts < 1:
+        raise SweepError(f"tile_size = {ts} is out of range: allowed >= 1")
+    tiles = [{"cfg": cfg, "omega_s2": fw[s:s + ts].tolist(), "zeta_s": fz[s:s + ts].tolist(), "speed": float(speed),
+              "rule": rule.to_dict(), "a_ref": a_ref} for s in range(0, fw.size, ts)]
+    t0 = time.perf_counter()
+    before = dict(engine.stats)
+    res = engine.map("shimmy_ros.analysis.nes_optimise:target_tile", tiles, desc="NES target map")
+    seconds = time.perf_counter() - t0
+    values = {}
+    for k in MAP_VALUES + MAP_FLAGS:
+        values[k] = np.concatenate([r[k] for r in res]).reshape(W.shape)
+    return TargetMaps(float(speed), w2, zs, values, rule, a_ref, engine.describe, seconds,
+                      {k: engine.stats[k] - before.get(k, 0) for k in engine.stats})
+
+
+def refine_all(cfg: Config, maps: TargetMaps, targets: Sequence[str] = TARGETS, max_eval: int = 24) -> None:
+    """Nelder-Mead refinement of every grid optimum (inside the map's bounds); into ``maps.refined``."""
+    bounds = ((float(maps.omega_s2.min()), float(maps.omega_s2.max())),
+              (float(maps.zeta_s.min()), float(maps.zeta_s.max())))
+    for t in targets:
+        b = maps.best(t)
+        if not math.isfinite(b["value"]):
+            maps.refined[t] = {**b, "refined": False}
+            continue
+        r = refine_target(cfg, t, b["omega_s2"], max(b["zeta_s"], 1e-3), maps.speed, maps.rule, max_eval, bounds)
+        maps.refined[t] = {**r, "grid": b}
+
+
+def step_check(cfg: Config, maps: TargetMaps, every: int = 6) -> dict[str, Any]:
+    """Targets recomputed at half the step on a sub-grid (every ``every``-th cell in both
+    directions) and at the refined optima; the largest differences per target."""
+    i = np.arange(0, maps.omega_s2.size, every)
+    j = np.arange(0, maps.zeta_s.size, every)
+    I, J = np.meshgrid(i, j, indexing="ij")
+    w2 = maps.omega_s2[I.ravel()]
+    zs = maps.zeta_s[J.ravel()]
+    opt = [(r["omega_s2"], r["zeta_s"]) for r in maps.refined.values() if "value" in r and "omega_s2" in r]
+    w2x = np.r_[w2, [o[0] for o in opt]]
+    zsx = np.r_[zs, [o[1] for o in opt]]
+    full = compute_targets(cfg, w2x, zsx, maps.speed, maps.rule, maps.a_ref)
+    half_rule = maps.rule.half_step()
+    half = compute_targets(cfg, w2x, zsx, maps.speed, half_rule, reference_amplitude(cfg, maps.speed, half_rule))
+    out: dict[str, Any] = {"dt": maps.rule.dt, "dt_half": half_rule.dt, "n_points": int(w2x.size), "targets": {}}
+    for t in TARGETS + ("epsilon",):
+        a, b = full.values[t], half.values[t]
+        both = np.isfinite(a) & np.isfinite(b)
+        d = np.abs(a[both] - b[both])
+        rel = d / np.maximum(np.abs(b[both]), 1e-12)
+        out["targets"][t] = {"max_abs_diff": float(d.max()) if d.size else 0.0,
+                             "median_rel_diff": float(np.median(rel)) if rel.size else 0.0,
+                             "max_rel_diff": float(rel.max()) if rel.size else 0.0,
+                             "n_nan_mismatch": int(np.sum(np.isfinite(a) != np.isfinite(b))),
+                             "unit": TARGET_UNITS[t]}
+    low_a = full.flags["low_exists"]
+    low_b = half.flags["low_exists"]
+    out["attractor_mismatch"] = int(np.sum(low_a != low_b))
+    maps.step_check = out
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig: Any, path: str | Path) -> Path:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p, dpi=100)
+    _plt().close(fig)
+    return p
+
+
+def plot_maps(maps: TargetMaps, path: str | Path, eps_optima: Sequence[dict[str, Any]] = ()) -> Path:
+    """Six panels (Figs. 10-11) over (ω_s², ζ_s): grid optimum (white circle), refined optimum (white
+    star), the paper's optima (Sect. 3.3: red x at ζ_s 3.9 and 12.0; Sect. 3.2.1: red + at ε_min)."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8.5), constrained_layout=True)
+    titles = {"A_s": "A_s: low response [rad] (min)", "A_dis": "A_dis = A_BOA - A_s [rad] (max)",
+              "A_BOA": "A_BOA: basin range along θ [rad] (max)", "u_is_min": "u_is,min [m/s] (max)",
+              "u_is_max": "u_is,max [m/s] (min)", "du_is": "Δu_is [m/s] (min)"}
+    for ax, t in zip(axes.ravel(), TARGETS, strict=True):
+        v = maps.values[t]
+        m = ax.pcolormesh(maps.zeta_s, maps.omega_s2, np.ma.masked_invalid(v), shading="nearest", cmap="viridis")
+        fig.colorbar(m, ax=ax)
+        ax.set_yscale("log")
+        b = maps.best(t)
+        ax.plot(b["zeta_s"], b["omega_s2"], "o", mfc="none", mec="w", ms=10, mew=2, label="grid optimum")
+        r = maps.refined.get(t)
+        if r and "omega_s2" in r:
+            ax.plot(r["zeta_s"], r["omega_s2"], "*", color="w", mec="k", ms=14, label="refined")
+        p10, p11, pe = PAPER_OPTIMA["fig10"], PAPER_OPTIMA["fig11"], PAPER_OPTIMA["eps"]
+        ax.plot([p10["zeta_s"], p11["zeta_s"]], [p10["omega_s2"], p11["omega_s2"]], "x", color="r", ms=10, mew=2,
+                label="paper Sect. 3.3")
+        ax.plot(pe["zeta_s"], pe["omega_s2"], "+", color="r", ms=12, mew=2, label="paper ε_min")
+        for e in eps_optima:
+            ax.plot(e["zeta_s"], e["omega_s"] ** 2, "^", color="orange", mec="k", ms=7)
+        ax.set_title(titles[t], fontsize=10)
+        ax.set_xlabel("ζ_s [1/s]")
+        ax.set_ylabel("ω_s² [1/(m s)²]")
+    axes[0, 0].legend(fontsize=7, loc="lower right")
+    fig.suptitle(f"NES targets at u = {maps.speed:g} m/s ({maps.omega_s2.size} × {maps.zeta_s.size}, "
+                 f"dt = {maps.rule.dt * 1e3:g} ms, t_end {maps.rule.t_end:g} s, window {maps.rule.window:g} s); "
+                 "orange ▲: Nelder-Mead ε optima")
+    return _save(fig, path)
+
+
+def plot_robustness_bisection(rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    for ax, p, paper, unit in ((axes[0], "delta_k_s", (1.75e3,), "1/s²"), (axes[1], "delta_zeta_s", (-3.7,), "1/s")):
+        r = [x for x in rows if x["parameter"] == p]
+        ax.plot([x["speed"] for x in r], [x["critical"] for x in r], "o-", label="critical (bisection, 1 %)")
+        for v in paper:
+            ax.axhline(v, color="r", ls=":", label=f"paper (u = 20): {v:g}")
+        ax.set_xlabel("u [m/s]")
+        ax.set_ylabel(f"{p} [{unit}]")
+        ax.legend(fontsize=8)
+        ax.set_title(f"critical {p} (Eq. 25), dt = {r[0]['dt'] * 1e3:g} ms" if r else p)
+    return _save(fig, path)
+
+
+# ---------------------------------------------------------------------------------------------
+# command
+# ---------------------------------------------------------------------------------------------
+def add_engine_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("sweep engine (Dask distributed)")
+    g.add_argument("--serial", action="store_true", help="run the tiles in this process (small jobs; same numbers)")
+    g.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: all cores)")
+    g.add_argument("--scheduler", metavar="ADDRESS", help="use an existing Dask scheduler, e.g. tcp://host:8786")
+    g.add_argument("--resume", action="store_true", help="reuse finished tiles from the cache (OUT/tiles/)")
+    g.add_argument("--cache", metavar="DIR", help="tile cache folder (default OUT/tiles)")
+
+
+def engine_from_args(a: argparse.Namespace, out: Path) -> SweepEngine:
+    return SweepEngine(serial=a.serial, workers=a.workers, scheduler=a.scheduler,
+                       cache_dir=Path(a.cache) if a.cache else out / "tiles", resume=a.resume,
+                       progress=not a.no_progress)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``shimmy nes-optimise``."""
+    from shimmy_ros.analysis.cli import _common
+
+    _common(p, "out/nes_optimise")
+    p.add_argument("--speed", type=float, default=20.0, help="design speed u [m/s] (default 20)")
+    p.add_argument("--omega-s2", default="1e8:3e9:30", help="ω_s² axis [1/(m s)²], LO:HI:N log-spaced")
+    p.add_argument("--zeta-s", default="1:18:30", help="ζ_s axis [1/s], LO:HI:N linear (default 1:18:30)")
+    p.add_argument("--dt", type=float, default=TargetRule.dt, help="integrator step [s] (default 5e-4)")
+    p.add_argument("--t-end", type=float, default=TargetRule.t_end, help="simulated time per run [s] (default 30)")
+    p.add_argument("--window", type=float, default=TargetRule.window, help="final window [s] (default 10)")
+    p.add_argument("--starts", default=";".join(f"{w:g},{z:g}" for w, z in DEFAULT_STARTS),
+                   help="Nelder-Mead starts 'omega_s,zeta_s;...' for the ε minimisation")
+    p.add_argument("--robust-speeds", default=",".join(f"{u:g}" for u in DEFAULT_ROBUST_SPEEDS),
+                   help="speeds [m/s] of the critical δk_s, δζ_s bisection")
+    p.add_argument("--no-refine", action="store_true", help="do not refine the grid optima")
+    p.add_argument("--no-step-check", action="store_true", help="skip the half-step check")
+    p.add_argument("--step-check-every", type=int, default=6, help="sub-grid of the half-step check (default 6)")
+    p.add_argument("--tile-size", type=int, default=None, help="grid points per tile (default: one ω_s² row)")
+    add_engine_arguments(p)
+
+
+def _axis(text: str, log: bool, name: str, unit: str) -> np.ndarray:
+    try:
+        if ":" in text:
+            lo, hi, n = text.split(":")
+            k = int(n)
+            if k < 1:
+                raise SweepError(f"{name} = {text!r}: N = {k} is out of range, allowed >= 1 (the grid would be empty)")
+            if log:
+                if float(lo) <= 0 or float(hi) <= 0:
+                    raise SweepError(f"{name} = {text!r}: LO and HI must be > 0 [{unit}] for a log axis")
+                return np.logspace(math.log10(float(lo)), math.log10(float(hi)), k)
+            return np.linspace(float(lo), float(hi), k)
+        return np.array([float(x) for x in text.split(",") if x.strip()])
+    except ValueError as err:
+        raise SweepError(f"{name} = {text!r} is not LO:HI:N or a comma list of numbers [{unit}]") from err
+
+
+def _starts(text: str) -> list[tuple[float, float]]:
+    try:
+        out = []
+        for s in text.split(";"):
+            if s.strip():
+                w, z = (float(x) for x in s.split(","))
+                out.append((w, z))
+        return out
+    except ValueError as err:
+        raise AnalysisError(f"--starts {text!r} is not 'omega_s,zeta_s;omega_s,zeta_s;...'") from err
+
+
+def main(a: argparse.Namespace) -> int:
+    """``shimmy nes-optimise``: ε minimisation, six target maps, refinement, step check, robustness."""
+    from shimmy_ros.analysis.cli import _cfg, _emit
+
+    cfg = _cfg(a)
+    out = Path(a.out)
+    w2 = _axis(a.omega_s2, True, "omega_s2", "1/(m s)^2")
+    zs = _axis(a.zeta_s, False, "zeta_s", "1/s")
+    check_axes(w2, zs)
+    rule = TargetRule(dt=a.dt, t_end=a.t_end, window=a.window)
+    engine = engine_from_args(a, out)
+    out.mkdir(parents=True, exist_ok=True)
+    starts = _starts(a.starts)
+    eps = minimise_epsilon(cfg, starts, a.speed, rule)
+    maps = target_maps(cfg, w2, zs, a.speed, rule, engine, a.tile_size)
+    if not a.no_refine:
+        refine_all(cfg, maps)
+    if not a.no_step_check:
+        step_check(cfg, maps, a.step_check_every)
+    rob: list[dict[str, Any]] = []
+    speeds = [float(x) for x in a.robust_speeds.split(",") if x.strip()]
+    if speeds:
+        rob = critical_uncertainty(cfg, "delta_k_s", speeds, rule) + critical_uncertainty(
+            cfg, "delta_zeta_s", speeds, rule)
+    data = maps.to_dict()
+    data["epsilon_minimisation"] = [e.to_dict() for e in eps]
+    data["robustness"] = rob
+    files = [write_json(out / "nes_optimise.json", data), maps.table().to_csv(out / "nes_targets.csv"),
+             Table.from_rows(rob, {"speed": "m/s"}).to_csv(out / "robustness_critical.csv") if rob else None,
+             plot_maps(maps, out / "nes_targets.png", data["epsilon_minimisation"]),
+             plot_robustness_bisection(rob, out / "robustness_critical.png") if rob else None]
+    summary = summary_text(data)
+    _emit(a, {**data, "files": [str(f) for f in files if f]}, summary + f"\nwritten to {out}/")
+    return 0
+
+
+def summary_text(data: dict[str, Any]) -> str:
+    """Plain-text summary (also the core of the report section)."""
+    lines = []
+    e = min(data["epsilon_minimisation"], key=lambda x: x["epsilon"]) if data["epsilon_minimisation"] else None
+    if e:
+        lines.append(f"ε minimisation at u = {data['speed']:g} m/s (Nelder-Mead, {len(data['epsilon_minimisation'])} "
+                     f"starts): ε_min = {e['epsilon']:.4f} at ω_s = {e['omega_s']:.4g} (ω_s² = {e['omega_s2']:.4g}), "
+                     f"ζ_s = {e['zeta_s']:.3g} 1/s (paper: 0.09 at 2.4e4, 9)")
+    lines.append(f"maps {len(data['omega_s2'])} × {len(data['zeta_s'])} at dt = {data['dt'] * 1e3:g} ms, "
+                 f"{data['engine']}, {data['seconds']:.0f} s, tiles {data['tiles']}")
+    for t in TARGETS:
+        b = data["best"][t]
+        r = data["refined"].get(t, {})
+        ref = (f"; refined {r['value']:.4g} at ω_s² = {r['omega_s2']:.4g}, ζ_s = {r['zeta_s']:.3g}"
+               if "n_eval" in r else "")
+        lines.append(f"  {t:9s} ({SENSE[t]}) grid {b['value']:.4g} {TARGET_UNITS[t]} at ω_s² = {b['omega_s2']:.4g}, "
+                     f"ζ_s = {b['zeta_s']:.3g}{' (grid edge)' if b['on_edge'] else ''}{ref}")
+    sc = data.get("step_check") or {}
+    if sc:
+        lines.append(f"half-step check ({sc['dt'] * 1e3:g} vs {sc['dt_half'] * 1e3:g} ms, {sc['n_points']} points): "
+                     + ", ".join(f"{t} max {v['max_abs_diff']:.3g}" for t, v in sc["targets"].items())
+                     + f"; attractor mismatches {sc['attractor_mismatch']}")
+    for r in data.get("robustness", []):
+        lines.append(f"  critical {r['parameter']} at u = {r['speed']:g}: {r['critical']:.4g} "
+                     f"(bracket {r['last_good']:.4g} .. {r['first_bad']:.4g})")
+    return "\n".join(lines)
+
+
+def run(argv: Sequence[str] | None = None, prog: str = "shimmy nes-optimise") -> int:
+    """Entry point with its own parser (``shimmy nes-optimise ARGS``); exit 2 on bad input."""
+    from shimmy_ros.core.errors import ShimmyError
+
+    p = argparse.ArgumentParser(prog=prog, description=(
+        "NES design against the global dynamics (Sect. 3.2-3.4): ε minimisation (Nelder-Mead), maps of A_s, A_dis, "
+        "A_BOA, u_is,min, u_is,max, Δu_is over (ω_s², ζ_s) on Dask, refined optima, half-step check, critical "
+        "δk_s/δζ_s. PNG, JSON, CSV to --out."))
+    add_arguments(p)
+    a = p.parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        return main(a)
+    except ShimmyError as err:
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(run())
