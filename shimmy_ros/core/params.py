@@ -47,9 +47,152 @@ _Loader.add_implicit_resolver(
 )
 
 
+def _guarded(construct: Any) -> Any:
+    """A scalar constructor whose ValueError/OverflowError (an integer beyond Python's 4300-digit
+    limit, a timestamp such as 2001-13-45, bad base64) becomes a YAML error with the position."""
+
+    def guarded(loader: yaml.SafeLoader, node: yaml.Node) -> Any:
+        try:
+            return construct(loader, node)
+        except (ValueError, OverflowError) as err:
+            value = str(node.value)
+            shown = repr(value) if len(value) <= 40 else f"{value[:20]!r}... ({len(value)} characters)"
+            raise yaml.constructor.ConstructorError(
+                None, None, f"cannot read the {node.tag.rsplit(':', 1)[-1]} {shown}: {err}", node.start_mark
+            ) from None
+
+    return guarded
+
+
+for _tag, _construct in (
+    ("int", yaml.constructor.SafeConstructor.construct_yaml_int),
+    ("float", yaml.constructor.SafeConstructor.construct_yaml_float),
+    ("timestamp", yaml.constructor.SafeConstructor.construct_yaml_timestamp),
+    ("binary", yaml.constructor.SafeConstructor.construct_yaml_binary),
+):
+    _Loader.add_constructor(f"tag:yaml.org,2002:{_tag}", _guarded(_construct))
+
+if getattr(yaml, "__with_libyaml__", False):
+
+    class _FastLoader(yaml.CSafeLoader):  # libyaml's parser, the same resolvers and constructors
+        yaml_implicit_resolvers = _Loader.yaml_implicit_resolvers
+        yaml_constructors = _Loader.yaml_constructors
+
+    _LOADER: type = _FastLoader
+else:  # pragma: no cover - PyYAML without libyaml
+    _LOADER = _Loader
+
+MAX_NESTING = 32
+"""Deepest nesting of mappings/lists a configuration file may have (the schema needs 3)."""
+MAX_NODES = 10_000
+"""Most values a configuration file may expand to (aliases included: no "billion laughs")."""
+MAX_FILE_BYTES = 4 * 2**20
+"""Largest configuration file read [bytes]."""
+MAX_INT_BITS = 1100
+"""Larger integers (beyond every float) are refused while reading, with their key."""
+
+
+def _one_line(text: str, limit: int = 400) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _yaml_problem(err: yaml.YAMLError) -> str:
+    """A PyYAML error as one line: ``line L, column C: context, problem``."""
+    if isinstance(err, yaml.MarkedYAMLError):
+        mark = err.problem_mark or err.context_mark
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+        what = ", ".join(x for x in (err.context, err.problem) if x)
+        return _one_line(where + (what or type(err).__name__))
+    if isinstance(err, yaml.reader.ReaderError):
+        return _one_line(f"character {err.position}: {err.reason} (#x{err.character:04x})"
+                         if isinstance(err.character, int) else str(err))
+    return _one_line(str(err))
+
+
+def _check_events(text: str) -> None:
+    """Refuse nesting deeper than MAX_NESTING and an alias of a node that contains it (a recursive
+    alias) before the recursive composer sees the document (it would raise RecursionError)."""
+    depth = 0
+    open_anchors: list[str | None] = []
+    for ev in yaml.parse(text, Loader=_LOADER):  # noqa: S506 - events only, nothing constructed
+        if isinstance(ev, yaml.CollectionStartEvent):
+            depth += 1
+            open_anchors.append(ev.anchor)
+            if depth > MAX_NESTING:
+                raise yaml.YAMLError(
+                    f"line {ev.start_mark.line + 1}, column {ev.start_mark.column + 1}: nesting deeper than "
+                    f"{MAX_NESTING} levels")
+        elif isinstance(ev, yaml.CollectionEndEvent):
+            depth -= 1
+            open_anchors.pop()
+        elif isinstance(ev, yaml.AliasEvent) and ev.anchor in open_anchors:
+            raise yaml.YAMLError(
+                f"line {ev.start_mark.line + 1}, column {ev.start_mark.column + 1}: recursive alias *{ev.anchor} "
+                "(refers to a node that contains it)")
+
+
+def _check_tree(data: Any) -> None:
+    """Walk the loaded document (iteratively): bounded size, no cycle, no giant integer."""
+    stack: list[tuple[Any, str, int]] = [(data, "", 0)]
+    seen = 0
+    while stack:
+        node, where, depth = stack.pop()
+        seen += 1
+        if seen > MAX_NODES:
+            raise ConfigError(f"more than {MAX_NODES} values (aliases expanded)")
+        if depth > MAX_NESTING:
+            raise ConfigError(f"{where or 'document'}: nesting deeper than {MAX_NESTING} levels")
+        if isinstance(node, int) and not isinstance(node, bool) and node.bit_length() > MAX_INT_BITS:
+            raise ConfigError(f"{where or 'document'}: integer of {node.bit_length()} bits is out of every range")
+        if isinstance(node, Mapping):
+            stack.extend((v, f"{where}.{k}" if where else str(k), depth + 1) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, f"{where}[{i}]", depth + 1) for i, v in enumerate(node))
+
+
+def parse_yaml(text: str) -> Any:
+    """Parse YAML with the project's loader (floats such as ``1e4`` included), safely: any problem
+    (syntax, nesting beyond MAX_NESTING, recursive alias, unreadable scalar, oversized document) is
+    a ConfigError with one line naming the line/column or key path. Nothing else is raised."""
+    try:
+        _check_events(text)
+        data = yaml.load(text, Loader=_LOADER)  # noqa: S506 - SafeLoader subclass
+    except yaml.YAMLError as err:
+        raise ConfigError(f"not valid YAML: {_yaml_problem(err)}") from None
+    except RecursionError:  # belt and braces: _check_events bounds the depth first
+        raise ConfigError(f"not valid YAML: nesting too deep (more than {MAX_NESTING} levels)") from None
+    _check_tree(data)
+    return data
+
+
 def yaml_load(text: str) -> Any:
-    """Parse YAML with the project's loader (floats such as ``1e4`` included)."""
-    return yaml.load(text, Loader=_Loader)  # noqa: S506 - SafeLoader subclass
+    """Parse YAML with the project's loader (floats such as ``1e4`` included); see :func:`parse_yaml`."""
+    return parse_yaml(text)
+
+
+def read_yaml_file(path: str | Path, what: str = "configuration file") -> Any:
+    """Read and parse a YAML file (see :func:`parse_yaml`); every problem (missing, unreadable,
+    too large, not UTF-8, not valid YAML) is a ConfigError with one line naming the file and the
+    place: ``<what> <path>: line 3, column 7: ...``."""
+    p = Path(path)
+    try:
+        with open(p, "rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
+    except OSError as err:
+        raise ConfigError(f"cannot read {what} {p}: {err.strerror or err}") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ConfigError(f"{what} {p} is larger than {MAX_FILE_BYTES // 2**20} MiB")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = raw[: err.start].count(b"\n") + 1
+        raise ConfigError(f"{what} {p}: line {line} (byte {err.start}): not UTF-8 text "
+                          f"(byte 0x{raw[err.start]:02x}: {err.reason})") from None
+    try:
+        return parse_yaml(text.removeprefix("\ufeff"))
+    except ConfigError as err:
+        raise ConfigError(f"{what} {p}: {err}") from None
 
 WHEELS = ("FL", "FR", "RL", "RR")
 """Wheel order used in every per-wheel array of the project."""
@@ -466,64 +609,103 @@ def default_config() -> Config:
 
 
 def flatten_yaml(data: Any, prefix: str = "") -> dict[str, Any]:
-    """``{"wheel": {"m_w": 30}}`` -> ``{"wheel.m_w": 30}``; lists are values."""
+    """``{"wheel": {"m_w": 30}}`` -> ``{"wheel.m_w": 30}``; lists are values (iterative: any depth)."""
     out: dict[str, Any] = {}
     if not isinstance(data, Mapping):
-        raise ConfigError(f"{prefix or 'configuration'} must be a mapping, got {data!r}")
-    for k, v in data.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, Mapping):
-            out.update(flatten_yaml(v, key + "."))
-        else:
-            out[key] = v
+        raise ConfigError(f"{prefix.rstrip('.') or 'configuration'} must be a mapping, got {show_value(data)}")
+    stack: list[tuple[Mapping[Any, Any], str]] = [(data, prefix)]
+    while stack:
+        node, pre = stack.pop()
+        for k, v in node.items():
+            key = f"{pre}{k}"
+            if isinstance(v, Mapping):
+                if len(out) + len(stack) > MAX_NODES:
+                    raise ConfigError(f"more than {MAX_NODES} keys")
+                stack.append((v, key + "."))
+            else:
+                out[key] = v
     return out
 
 
+ROS_PARAMETERS = "ros__parameters"
+ROS_NON_MODEL_SECTIONS = ("qos_overrides",)
+"""Dotted parameter prefixes of the ROS form that are neither model sections nor misspellings."""
+
+
 def _ros_unwrap(data: Mapping[str, Any]) -> Mapping[str, Any]:
-    """Accept a ROS params file (``node: {ros__parameters: {...}}``) as well as the plain form."""
-    if len(data) >= 1 and all(isinstance(v, Mapping) and "ros__parameters" in v for v in data.values()):
-        merged: dict[str, Any] = {}
-        for v in data.values():
-            merged.update(v["ros__parameters"])
-        return merged
-    return data
+    """Accept a ROS params file (``node: {ros__parameters: {...}}``) as well as the plain form.
+
+    Returns ``data`` itself for the plain form. In the ROS form every top-level entry must be a
+    node section holding a ``ros__parameters`` mapping (null: none)."""
+    nodes = [k for k, v in data.items() if isinstance(v, Mapping) and ROS_PARAMETERS in v]
+    if not nodes:
+        return data
+    merged: dict[str, Any] = {}
+    for k, v in data.items():
+        if not isinstance(v, Mapping) or ROS_PARAMETERS not in v:
+            raise ConfigError(f"{k}: a ROS params file (sections {', '.join(map(str, nodes[:3]))} hold "
+                              f"{ROS_PARAMETERS}) may only hold '<node>: {{{ROS_PARAMETERS}: ...}}' sections")
+        params = v[ROS_PARAMETERS]
+        if params is None:
+            continue
+        if not isinstance(params, Mapping):
+            raise ConfigError(f"{k}.{ROS_PARAMETERS} must be a mapping of parameters, got {show_value(params)}")
+        other = [str(x) for x in v if x != ROS_PARAMETERS]
+        if other:
+            raise ConfigError(f"{k}.{other[0]}: a node section holds only {ROS_PARAMETERS}")
+        merged.update(params)
+    return merged
+
+
+def _ros_model_keys(file_flat: Mapping[str, Any]) -> dict[str, Any]:
+    """The model keys of a ROS-form file; node-specific keys (publish_rate, ...) are skipped, but a
+    dotted key whose section resembles a model section (``tyres.mu``) is refused: it would
+    otherwise be silently ignored and the default used."""
+    out: dict[str, Any] = {}
+    for k, v in file_flat.items():
+        sec = k.split(".")[0]
+        if sec in MODEL_SECTIONS:
+            out[k] = v
+        elif "." in k and sec not in ROS_NON_MODEL_SECTIONS:
+            close = difflib.get_close_matches(sec, MODEL_SECTIONS, n=1, cutoff=0.6)
+            if close:
+                raise ConfigError(f"unknown section {sec!r} of key {k!r} (did you mean {close[0]!r}?)")
+    return out
 
 
 def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> Config:
     """Defaults, then the YAML file (plain or ROS ``ros__parameters`` form), then overrides.
 
     Keys of the file that belong to a ROS node but not to the model (e.g. ``publish_rate``) are
-    ignored only inside the ROS form; in the plain form every key must be a model key.
+    ignored only inside the ROS form; in the plain form every key must be a model key. Every
+    problem of the file is a ConfigError with one line: ``<file>: <line or key>: <problem>``.
     """
     flat: dict[str, Any] = {s.key: s.default for s in SCHEMA}
     source = "built-in defaults"
     if path is not None:
         p = Path(path)
+        data = read_yaml_file(p) or {}
         try:
-            data = yaml_load(p.read_text()) or {}
-        except OSError as err:
-            raise ConfigError(f"cannot read configuration file {p}: {err.strerror}") from err
-        except yaml.YAMLError as err:
-            raise ConfigError(f"configuration file {p} is not valid YAML: {err}") from err
-        if not isinstance(data, Mapping):
-            raise ConfigError(f"configuration file {p} must hold a mapping")
-        ros_form = data is not _ros_unwrap(data)
-        file_flat = flatten_yaml(_ros_unwrap(data))
-        if ros_form:  # node-specific keys (publish_rate, ...) are not model keys
-            file_flat = {k: v for k, v in file_flat.items() if k.split(".")[0] in MODEL_SECTIONS}
-        try:
+            if not isinstance(data, Mapping):
+                raise ConfigError(f"must hold a mapping, got {show_value(data)}")
+            unwrapped = _ros_unwrap(data)
+            file_flat = flatten_yaml(unwrapped)
+            if unwrapped is not data:  # ROS form: node-specific keys (publish_rate, ...) are not model keys
+                file_flat = _ros_model_keys(file_flat)
             flat.update(_normalise(file_flat, flat))
+            source = str(p)
+            return _build(_with_overrides(flat, overrides), source)
         except ConfigError as err:
-            raise ConfigError(f"{p}: {err}") from err
-        source = str(p)
+            raise ConfigError(_one_line(f"configuration file {p}: {err}")) from None
+        except RecursionError:  # pragma: no cover - every walk above is iterative
+            raise ConfigError(f"configuration file {p}: nesting too deep") from None
+    return _build(_with_overrides(flat, overrides), source)
+
+
+def _with_overrides(flat: dict[str, Any], overrides: Mapping[str, Any] | None) -> dict[str, Any]:
     if overrides:
         flat.update(_normalise(overrides, flat))
-    try:
-        return _build(flat, source)
-    except ConfigError as err:
-        if path is not None and not str(err).startswith(str(path)):
-            raise ConfigError(f"{source}: {err}") from err
-        raise
+    return flat
 
 
 def parse_set(items: Iterable[str]) -> dict[str, Any]:
@@ -531,12 +713,12 @@ def parse_set(items: Iterable[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items:
         if "=" not in item:
-            raise ConfigError(f"--set {item!r}: expected key=value")
+            raise ConfigError(f"--set {show_value(item)}: expected key=value")
         k, v = item.split("=", 1)
         try:
-            out[k.strip()] = yaml_load(v)
-        except yaml.YAMLError as err:
-            raise ConfigError(f"--set {item!r}: value is not valid YAML ({err})") from err
+            out[k.strip()] = parse_yaml(v)
+        except ConfigError as err:
+            raise ConfigError(f"--set {show_value(item)}: value is {err}") from None
     return out
 
 
