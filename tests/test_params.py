@@ -39,7 +39,7 @@ def test_default_mu_is_the_calibration() -> None:
 @pytest.mark.parametrize(("key", "value", "fragment"), [
     ("wheel.m_w", -1.0, "wheel.m_w = -1.0 is out of range: allowed (0, 1000] kg"),
     ("tyre.sigma", 0.0, "tyre.sigma = 0.0 is out of range: allowed (0, 10] m"),
-    ("simulation.dt", 0.5, "simulation.dt = 0.5 is out of range: allowed (0, 0.01] s"),
+    ("simulation.dt", 0.5, "simulation.dt = 0.5 is out of range: allowed [1e-05, 0.01] s"),
     ("nes.K_NES", float("nan"), "nes.K_NES = nan is out of range"),
     ("tyre.moment_arm", "x", "tyre.moment_arm = 'x' is not allowed: one of 'e', 'e+R*gamma'"),
     ("nes.enabled", [True, False], "nes.enabled = [True, False] has 2 entries"),

@@ -223,7 +223,7 @@ def integrate_sws(x0: np.ndarray, p: np.ndarray, dt: float, t_end: float, record
                   limit: float = 1.5) -> tuple[np.ndarray, np.ndarray, int]:
     """One SWS run; returns (t, states (n_rec, 5), status). ``record_dt`` defaults to ``dt``."""
     res = batch_sws(np.asarray(x0)[None, :], np.asarray(p)[None, :], dt, t_end, window=t_end,
-                    record_dt=record_dt or dt, limit=limit)
+                    record_dt=max(record_dt or dt, dt), limit=limit)  # at least every step recorded
     h = res.history[0]
     t = np.arange(h.shape[0]) * res.history_dt
     st = int(res.status[0])

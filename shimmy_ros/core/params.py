@@ -207,6 +207,9 @@ F_Z_FRONT_DEFAULT = 1230.0 * G_DEFAULT * 1.5 / (2.0 * (1.3 + 1.5))
 # in the least-squares sense on log speed), divided by F_Z_FRONT_DEFAULT. Checked by
 # tests/test_params.py::test_default_mu_is_the_calibration.
 MU_DEFAULT = 0.503941
+DT_MIN = 1e-5
+"""Smallest integration step [s]: the step counts of every run stay small integers, and one publish
+period of chassis_sim at its smallest rate (1 Hz) is at most 1e5 steps (≈ 0.1 s of computation)."""
 
 
 KINDS = ("float", "int", "bool", "str", "choice", "float4", "bool4", "str_list")
@@ -417,7 +420,8 @@ SCHEMA: tuple[ParamSpec, ...] = (
               kind="choice", choices=WHEEL_LOAD_MODELS),
     # --- simulation -----------------------------------------------------------------------
     _f("simulation.speed", 20.0, "m/s", "longitudinal speed u = v_x", hi=150.0, runtime=True),
-    _f("simulation.dt", 5e-4, "s", "fixed RK4 step", hi=0.01),
+    _f("simulation.dt", 5e-4, "s", "fixed RK4 step; at least 1e-5 s, so that one chassis_sim publish period "
+       "at its smallest rate (1 Hz) is at most 1e5 steps", lo=DT_MIN, lo_open=False, hi=0.01),
     ParamSpec("simulation.initial_steer_angle", (0.001, 0.0, 0.0, 0.0), "rad",
               "initial steer angle theta(0) per wheel (FL, FR, RL, RR); small values reach the "
               "low-amplitude NES branch, large ones (>~0.01) the high LCO", -1.0, 1.0, kind="float4"),

@@ -38,6 +38,7 @@ one line and exits 2, see :mod:`shimmy_ros.nodes.lifecycle`).
 
 from __future__ import annotations
 
+import array
 import difflib
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -125,6 +126,8 @@ def to_ros(spec: ParamSpec, value: Any) -> Any:
 
 def from_ros(spec: ParamSpec, value: Any) -> Any:
     """Value of an rclpy Parameter -> Python value for the core (ints -> floats, arrays -> tuples)."""
+    if isinstance(value, array.array):  # rclpy's double and integer arrays
+        value = value.tolist()
     if spec.kind == "float" and isinstance(value, int) and not isinstance(value, bool):
         try:
             return float(value)
@@ -253,7 +256,7 @@ class NodeParameters:
             raise ConfigError(f"{p.name}: cannot be unset: allowed {spec.range_text()}")
         value = check_value(spec, p.value)
         if not spec.runtime:
-            raise ConfigError(f"{p.name} = {show_value(p.value)} refused: read-only (set at start-up only; "
+            raise ConfigError(f"{p.name} = {show_value(from_ros(spec, p.value))} refused: read-only (set at start-up only; "
                               f"allowed {spec.range_text()})")
         return value
 

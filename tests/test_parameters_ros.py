@@ -1,0 +1,351 @@
+"""Parameters as the ROS tools meet them: a running chassis_sim process, a client in this process.
+
+The client does what ``ros2 param set/get/describe`` do (services ``/chassis_sim/set_parameters``,
+``get_parameters``, ``describe_parameters``). Checked: every kind of bad value is refused with the
+node's own one-line reason (name, value, allowed range with unit), counted in
+``parameter_refusals`` on /diagnostics; ``describe`` shows the true range; a rate change takes
+effect (messages counted per simulation time, never per wall time); and a property test drives
+every parameter of chassis_sim to the ends of its range and the smallest/largest floats inside it
+with the node still publishing after each change.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from collections import defaultdict
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+pytest.importorskip("shimmy_msgs.msg", reason="shimmy_msgs not built (scripts/build_msgs.sh)")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
+from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.serialization import deserialize_message  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from shimmy_msgs.msg import WheelStates  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from rosproc import RosProcess, reserve_domain_id, ros_subprocess_env  # noqa: E402
+
+from shimmy_ros.core.params import SCHEMA, ParamSpec  # noqa: E402
+from shimmy_ros.nodes.convert import stamp_to_seconds  # noqa: E402
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
+
+TOPICS: dict[str, type] = {"/clock": Clock, "/chassis/wheel_states": WheelStates, "/diagnostics": DiagnosticArray}
+
+
+class Client:
+    """What `ros2 param` does, plus raw subscriptions to count messages by their stamps."""
+
+    def __init__(self, target: str = "chassis_sim") -> None:
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = Node("test_param_client", context=self.ctx)
+        self.lock = threading.Lock()
+        self.raw: dict[str, list[bytes]] = defaultdict(list)
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        for name, typ in TOPICS.items():
+            self.node.create_subscription(typ, name, self._store(name), qos, raw=True)
+        self.set_cli = self.node.create_client(SetParameters, f"/{target}/set_parameters")
+        self.get_cli = self.node.create_client(GetParameters, f"/{target}/get_parameters")
+        self.desc_cli = self.node.create_client(DescribeParameters, f"/{target}/describe_parameters")
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self._stop = False
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _store(self, name: str) -> Callable[[bytes], None]:
+        def cb(data: bytes) -> None:
+            with self.lock:
+                self.raw[name].append(data)
+        return cb
+
+    def _spin(self) -> None:
+        while not self._stop and self.ctx.ok():
+            self.ex.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self._stop = True
+        self.thread.join(timeout=5.0)
+        self.ex.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+    def _call(self, cli: Any, req: Any, timeout: float = 30.0) -> Any:
+        assert cli.wait_for_service(timeout_sec=timeout), f"service {cli.srv_name} not available"
+        fut = cli.call_async(req)
+        deadline = time.monotonic() + timeout
+        while not fut.done():
+            assert time.monotonic() < deadline, f"no reply from {cli.srv_name}"
+            time.sleep(0.005)
+        return fut.result()
+
+    def set_msg(self, msg: ParameterMsg) -> Any:
+        return self._call(self.set_cli, SetParameters.Request(parameters=[msg])).results[0]
+
+    def set(self, name: str, value: Any) -> Any:
+        return self.set_msg(Parameter(name, value=value).to_parameter_msg())
+
+    def get(self, name: str) -> Any:
+        return parameter_value_to_python(self._call(self.get_cli, GetParameters.Request(names=[name])).values[0])
+
+    def describe(self, name: str) -> Any:
+        return self._call(self.desc_cli, DescribeParameters.Request(names=[name])).descriptors[0]
+
+    def stamps(self, name: str) -> np.ndarray:
+        """Simulation times of the messages received so far on a topic."""
+        with self.lock:
+            raw = list(self.raw[name])
+        typ = TOPICS[name]
+        if typ is Clock:
+            return np.array([stamp_to_seconds(deserialize_message(b, Clock).clock) for b in raw])
+        return np.array([stamp_to_seconds(deserialize_message(b, typ).header.stamp) for b in raw])
+
+    def count(self, name: str) -> int:
+        with self.lock:
+            return len(self.raw[name])
+
+    def last_diag(self) -> dict[str, str]:
+        with self.lock:
+            raw = list(self.raw["/diagnostics"])
+        for b in reversed(raw):
+            arr = deserialize_message(b, DiagnosticArray)
+            for st in arr.status:
+                if st.name == "chassis_sim: integrator":
+                    return {kv.key: kv.value for kv in st.values}
+        return {}
+
+    def wait(self, pred: Callable[[], bool], timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while not pred():
+            assert time.monotonic() < deadline, f"timed out waiting for {what}"
+            time.sleep(0.02)
+
+    def sim_time(self) -> float:
+        s = self.stamps("/chassis/wheel_states")
+        return float(s.max()) if s.size else -1.0
+
+    def wait_sim(self, seconds: float, timeout: float = 120.0) -> float:
+        """Wait until the state topics advanced by ``seconds`` of simulation time; returns the new time."""
+        t0 = self.sim_time()
+        self.wait(lambda: self.sim_time() >= t0 + seconds, timeout, f"{seconds} s of simulation time")
+        return self.sim_time()
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Client, RosProcess]]:
+    lease = reserve_domain_id()
+    tmp = tmp_path_factory.mktemp("parameters_ros")
+    env = ros_subprocess_env(lease.domain_id, tmp)
+    mp = pytest.MonkeyPatch()
+    for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR"):
+        mp.setenv(key, env[key])
+    mp.delenv("ROS_STATIC_PEERS", raising=False)
+    mp.delenv("ROS_LOCALHOST_ONLY", raising=False)
+    client = Client()
+    proc = RosProcess(["-m", "shimmy_ros.nodes.chassis_sim", "--ros-args", "-p", "diagnostics_period:=0.2",
+                       "-p", "nes.enabled:=[false,false,false,false]"], env, tmp / "chassis_sim.log")
+    try:
+        client.wait(lambda: client.count("/chassis/wheel_states") > 10 or proc.poll() is not None, 90,
+                    "chassis_sim to publish")
+        assert proc.poll() is None, proc.output()
+        yield client, proc
+    finally:
+        rc = proc.stop()
+        client.close()
+        mp.undo()
+        lease.release()
+        print(proc.output()[-3000:])
+        assert rc == 0 and not proc.killed, proc.output()
+
+
+RANGE_SPEED = "allowed (0, 150] m/s"
+
+# (name, value, the exact reason, or the fragments it must hold)
+BAD_VALUES: list[tuple[str, Any, str | tuple[str, ...]]] = [
+    ("simulation.speed", "fast", f"simulation.speed = 'fast' is not a number: {RANGE_SPEED}"),
+    ("simulation.speed", True, f"simulation.speed = True is not a number: {RANGE_SPEED}"),
+    ("simulation.speed", -5.0, f"simulation.speed = -5.0 is out of range: {RANGE_SPEED}"),
+    ("simulation.speed", 200, f"simulation.speed = 200.0 is out of range: {RANGE_SPEED}"),
+    ("simulation.speed", 0.0, f"simulation.speed = 0.0 is out of range: {RANGE_SPEED}"),  # open bound
+    ("simulation.speed", math.nextafter(150.0, math.inf),
+     f"simulation.speed = {math.nextafter(150.0, math.inf)!r} is out of range: {RANGE_SPEED}"),
+    ("simulation.speed", math.nan, f"simulation.speed = nan is out of range: {RANGE_SPEED}"),
+    ("simulation.speed", math.inf, f"simulation.speed = inf is out of range: {RANGE_SPEED}"),
+    ("simulation.speed", [20.0, 20.0], f"simulation.speed = [20.0, 20.0] is not a number: {RANGE_SPEED}"),
+    ("publish_rate", 0.5, "publish_rate = 0.5 is out of range: allowed [1, 2000] Hz"),
+    ("publish_rate", 5e-324, "publish_rate = 5e-324 is out of range: allowed [1, 2000] Hz"),
+    ("clock_rate", 1e-300, "clock_rate = 1e-300 is out of range: allowed [1, 2000] Hz"),
+    ("wheel.m_w", 31.0, ("wheel.m_w = 31.0", "read-only", "(0, 1000] kg")),
+    ("mode", "fast", ("mode = 'fast'", "read-only", "one of 'realtime', 'fast'")),
+    ("wait_for_subscribers", 1.5, ("wait_for_subscribers = 1.5 is not an integer", "[0, 100]")),
+    ("nes.enabled", [True, False], ("nes.enabled = [True, False] has 2 entries", "4 booleans")),
+    ("nes.enabled", [1, 0, 1, 1], ("nes.enabled", "is not a boolean", "4 booleans")),
+    ("tyre.mu", "high", ("tyre.mu = 'high' is not a number", "(0, 3]")),
+    ("simulation.initial_steer_angle", [0.0, 0.0, 2.0, 0.0],
+     ("simulation.initial_steer_angle[2] = 2.0 is out of range", "each in [-1, 1] rad")),
+    ("simulation.initial_steer_angle", [0.0, 0.0, 0.0, 0.0],
+     ("simulation.initial_steer_angle = [0.0, 0.0, 0.0, 0.0] refused: read-only", "each in [-1, 1] rad")),
+    ("no_such_parameter", 1.0, "unknown parameter 'no_such_parameter' for node chassis_sim"),
+    ("simulation.sped", 20.0, "unknown parameter 'simulation.sped' for node chassis_sim "
+                               "(did you mean 'simulation.speed'?)"),
+    ("", 1.0, "parameter name '' is empty: node chassis_sim has no such parameter"),
+]
+
+
+def test_refusals_return_the_nodes_reason_and_are_counted(sim: tuple[Client, RosProcess]) -> None:
+    client, _proc = sim
+    before = client.get("simulation.speed")
+    client.wait(lambda: "parameter_refusals" in client.last_diag(), 60, "diagnostics")
+    n0 = int(client.last_diag()["parameter_refusals"])
+    for name, value, want in BAD_VALUES:
+        res = client.set(name, value) if name else client.set_msg(
+            ParameterMsg(name="", value=Parameter("x", value=value).get_parameter_value()))
+        assert not res.successful, (name, value)
+        if isinstance(want, str):
+            assert res.reason == want, (name, value)
+        else:
+            for fragment in want:
+                assert fragment in res.reason, (name, value, res.reason)
+        assert "\n" not in res.reason
+    assert client.get("simulation.speed") == before
+    # every refusal counted, the unknown names and the empty name included
+    want_n = n0 + len(BAD_VALUES)
+    client.wait(lambda: int(client.last_diag().get("parameter_refusals", -1)) >= want_n, 60, "the refusal count")
+    assert int(client.last_diag()["parameter_refusals"]) == want_n
+    # an integer for a double is accepted as a double
+    res = client.set("simulation.speed", 21)
+    assert res.successful, res.reason
+    assert client.get("simulation.speed") == 21.0
+    assert client.set("simulation.speed", before).successful
+
+
+def test_describe_shows_the_true_range(sim: tuple[Client, RosProcess]) -> None:
+    client, _ = sim
+    d = client.describe("simulation.speed")
+    assert d.additional_constraints == RANGE_SPEED and "[m/s]" in d.description and not d.read_only
+    # the rclpy range holds the smallest and largest accepted values (the open bound: next float above 0)
+    assert (d.floating_point_range[0].from_value, d.floating_point_range[0].to_value) == (5e-324, 150.0)
+    d = client.describe("wheel.m_w")
+    assert d.read_only and d.additional_constraints == "allowed (0, 1000] kg"
+    d = client.describe("publish_rate")
+    assert d.additional_constraints == "allowed [1, 2000] Hz"
+    assert (d.floating_point_range[0].from_value, d.floating_point_range[0].to_value) == (1.0, 2000.0)
+    d = client.describe("wait_for_subscribers")
+    assert d.read_only and (d.integer_range[0].from_value, d.integer_range[0].to_value) == (0, 100)
+
+
+def _rate(stamps: np.ndarray, t0: float, t1: float) -> float:
+    """Messages per simulation second with stamps in (t0, t1]."""
+    n = int(np.count_nonzero((stamps > t0 + 1e-9) & (stamps <= t1 + 1e-9)))
+    return n / (t1 - t0)
+
+
+def test_rate_changes_take_effect(sim: tuple[Client, RosProcess]) -> None:
+    client, _ = sim
+    steps = [({"clock_rate": 400.0}, 400.0, 200.0), ({"publish_rate": 100.0}, 400.0, 100.0),
+             ({"clock_rate": 50.0}, 50.0, 100.0), ({"publish_rate": 200.0, "clock_rate": 200.0}, 200.0, 200.0)]
+    for change, clock_hz, state_hz in steps:
+        for k, v in change.items():
+            res = client.set(k, v)
+            assert res.successful, res.reason
+        t_set = client.wait_sim(0.05)  # the change applies from here at the latest
+        t_end = client.wait_sim(1.0)
+        client.wait(lambda t_end=t_end: client.stamps("/clock").max() >= t_end, 60, "/clock to catch up")
+        clk, st = client.stamps("/clock"), client.stamps("/chassis/wheel_states")
+        assert _rate(clk, t_set, t_end) == pytest.approx(clock_hz, abs=1.5 / (t_end - t_set)), change
+        assert _rate(st, t_set, t_end) == pytest.approx(state_hz, abs=1.5 / (t_end - t_set)), change
+    # no gap in simulation time across all the changes: consecutive /clock stamps at most one
+    # (largest) period apart
+    clk = np.unique(client.stamps("/clock"))
+    assert np.diff(clk).max() <= 1.0 / 50.0 + 1e-9
+
+
+# -- property test: every runtime parameter to the ends of its range --------------------------
+def _probe_values(spec: ParamSpec, rng: np.random.Generator) -> list[Any]:
+    """Both ends (closed), the smallest/largest floats inside, a few log-uniform values inside."""
+    if spec.kind == "bool4":
+        return [[bool(b) for b in rng.integers(0, 2, 4)] for _ in range(2)] + [[True] * 4, [False] * 4]
+    if spec.kind == "choice":
+        return list(spec.choices)
+    if spec.kind in ("str", "str_list", "bool"):
+        return [spec.default]
+    lo, hi = spec.smallest(), spec.largest()
+    lo = -1e300 if lo is None else lo
+    hi = 1e300 if hi is None else hi
+    vals = [lo, hi, math.nextafter(lo, math.inf), math.nextafter(hi, -math.inf)]
+    if lo > 0:
+        vals += list(np.exp(rng.uniform(math.log(lo), math.log(hi), 2)))
+    else:
+        vals += list(rng.uniform(lo, hi, 2))
+    if spec.kind == "int":
+        vals = sorted({int(math.ceil(lo)), int(math.floor(hi))})
+    if spec.kind == "float4":
+        return [[float(v)] * 4 for v in vals]
+    return [float(v) for v in vals]
+
+
+def test_every_runtime_parameter_at_the_ends_of_its_range(sim: tuple[Client, RosProcess]) -> None:
+    """Fixed seed. Each value is accepted (or refused with the node's range message when a
+    cross-field rule forbids it) and the node still publishes afterwards; then the default is back."""
+    from shimmy_ros.nodes.chassis_sim import ALL_SPECS
+
+    client, proc = sim
+    rng = np.random.default_rng(20261216)
+    n_set = 0
+    for spec in ALL_SPECS:
+        if not spec.runtime:
+            continue
+        default = client.get(spec.key)
+        for value in _probe_values(spec, rng):
+            res = client.set(spec.key, value)
+            if not res.successful:  # only a cross-field rule may refuse a value inside the range
+                assert "publish_rate" in spec.key or "clock_rate" in spec.key, (spec.key, value, res.reason)
+                assert "1/simulation.dt" in res.reason
+            n_set += 1
+            n0 = client.count("/chassis/wheel_states")
+            client.wait(lambda n0=n0: client.count("/chassis/wheel_states") > n0 + 1 or proc.poll() is not None,
+                        60, f"a state after {spec.key} = {value!r}")
+            assert proc.poll() is None, (spec.key, value, proc.output()[-2000:])
+        res = client.set(spec.key, default)
+        assert res.successful, (spec.key, res.reason)
+    assert n_set > 60
+    assert "Traceback" not in proc.output()
+
+
+def test_every_model_key_offline_at_the_ends_of_its_range() -> None:
+    """The model keys (read-only in the node) through Config and a short offline run each."""
+    from shimmy_ros.core.integrate import integrate_fvm
+    from shimmy_ros.core.model import fvm_params
+    from shimmy_ros.core.params import default_config
+    from shimmy_ros.core.vehicle import initial_state
+
+    rng = np.random.default_rng(7)
+    base = default_config()
+    for spec in SCHEMA:
+        for value in _probe_values(spec, rng):
+            try:
+                cfg = base.replace(**{spec.key: value})
+            except Exception as err:  # only the documented cross-field rule may refuse
+                assert "must be > 0" in str(err), (spec.key, value, err)
+                continue
+            t, h, status = integrate_fvm(initial_state(cfg, cfg.simulation.initial_steer_angle), fvm_params(cfg),
+                                         cfg.simulation.dt, 20 * cfg.simulation.dt, None,
+                                         cfg.simulation.divergence_limit)
+            assert t.size >= 1 and status in (0, 1, 2), (spec.key, value)
