@@ -2,7 +2,8 @@
 # Environment of the shimmy_ros project. Source it (bash) before every command or test:
 #   source scripts/env.sh
 # - activates .venv (ROS 2 Kilted from pip wheels);
-# - AMENT_PREFIX_PATH: install/shimmy_ros (if built with colcon), install/shimmy_msgs, .venv;
+# - AMENT_PREFIX_PATH: install/shimmy_ros (if built with colcon), install/shimmy_msgs,
+#   install/tf2_msgs (if built), .venv;
 # - PYTHONPATH and LD_LIBRARY_PATH so that `import shimmy_msgs.msg` works in fresh processes;
 # - RMW_IMPLEMENTATION=rmw_fastrtps_cpp and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set.
 # The ros_wheels_bootstrapper .pth of the wheels makes every Python start re-exec itself once
@@ -59,6 +60,14 @@ if [ -d "$_shimmy_root/install/shimmy_msgs" ]; then
   done
 else
   echo "env.sh: shimmy_msgs is not built yet: run scripts/build_msgs.sh" >&2
+fi
+# tf2_msgs (type of /tf), built by scripts/build_msgs.sh only where no ROS install provides it.
+if [ -d "$_shimmy_root/install/tf2_msgs" ]; then
+  _shimmy_prepend AMENT_PREFIX_PATH "$_shimmy_root/install/tf2_msgs"
+  _shimmy_prepend LD_LIBRARY_PATH "$_shimmy_root/install/tf2_msgs/lib"
+  for _d in "$_shimmy_root"/install/tf2_msgs/lib/python3*/site-packages; do
+    [ -d "$_d" ] && _shimmy_prepend PYTHONPATH "$_d"
+  done
 fi
 # Only the share/ (config, launch, ament index) of a colcon-built shimmy_ros is used; the Python
 # package itself comes from the editable install (pip install -e .), so it is not put on PYTHONPATH.

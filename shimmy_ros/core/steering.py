@@ -101,7 +101,8 @@ def lane_keeping_yaw_rate(y: float, heading: float, u: float, p: SteeringLawPara
     """Yaw-rate demand holding the lateral position Y = 0 (look-ahead heading law)."""
     u = max(abs(u), p.min_speed)
     psi_d = -math.atan(y / (p.lane_lookahead_time * u))
-    return p.lane_heading_gain * (psi_d - heading)
+    err = math.remainder(psi_d - heading, 2.0 * math.pi)  # the heading may be wrapped or not
+    return p.lane_heading_gain * err
 
 
 def axle_angles(r_demand: float, yaw_rate: float, u: float, p: SteeringLawParams) -> tuple[float, float, float,

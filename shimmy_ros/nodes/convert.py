@@ -121,14 +121,41 @@ def fill_nes_states(msg: NesStates, t: float | Time, x: np.ndarray, l: float, fo
     return msg
 
 
-def fill_body_state(msg: BodyState, t: float | Time, x: np.ndarray, u: float) -> BodyState:
+def wrap_angle(a: float) -> float:
+    """``a`` wrapped to (−π, π] [rad]."""
+    w = math.remainder(float(a), 2.0 * math.pi)
+    return math.pi if w <= -math.pi else w
+
+
+def fill_body_state(msg: BodyState, t: float | Time, x: np.ndarray, u: float, status: int = 0) -> BodyState:
+    """Body state; ``heading`` wrapped to (−π, π], ``heading_unwrapped`` as integrated; ``status``
+    one of ``BodyState.STATUS_*`` (:class:`shimmy_ros.core.validity.Validity`)."""
     msg.header.stamp = _stamp(t)
     msg.v_x = float(u)
     msg.v_y = float(x[I_VY])
     msg.yaw_rate = float(x[I_WZ])
     msg.x = float(x[I_X])
     msg.y = float(x[I_Y])
-    msg.heading = float(x[I_PSI])
+    msg.heading = wrap_angle(float(x[I_PSI]))
+    msg.heading_unwrapped = float(x[I_PSI])
+    msg.status = int(status)
+    return msg
+
+
+def fill_tf(msg: Any, t: float | Time, x: np.ndarray, world_frame: str, body_frame: str) -> Any:
+    """``tf2_msgs/TFMessage`` with the one transform ``world_frame`` → ``body_frame``: (X, Y, 0) and
+    the yaw ψ as a quaternion (the vehicle pose, like ``/chassis/pose``)."""
+    from geometry_msgs.msg import TransformStamped
+
+    tr = TransformStamped()
+    tr.header.stamp = _stamp(t)
+    tr.header.frame_id = world_frame
+    tr.child_frame_id = body_frame
+    tr.transform.translation.x = float(x[I_X])
+    tr.transform.translation.y = float(x[I_Y])
+    q = tr.transform.rotation
+    q.x, q.y, q.z, q.w = yaw_to_quaternion(float(x[I_PSI]))
+    msg.transforms = [tr]
     return msg
 
 
@@ -164,18 +191,30 @@ def _header_tail(frame_id: str) -> bytes:
     return body + b"\x00" * pad
 
 
+def _tf_tail(world_frame: str, body_frame: str) -> bytes:
+    """CDR of a one-element ``TFMessage`` after the stamp (offset 12): frame_id, child_frame_id and
+    the padding that aligns the transform's float64s."""
+    out = b""
+    for name in (world_frame, body_frame):
+        out += b"\x00" * ((-(12 + len(out))) % 4)
+        raw = name.encode() + b"\x00"
+        out += struct.pack("<I", len(raw)) + raw
+    return out + b"\x00" * ((-(12 + len(out))) % 8)
+
+
 class StateEncoder:
     """Serializes the chassis state straight into CDR bytes for ``Publisher.publish(bytes)``.
 
     Byte-for-byte the layout rclpy's own serializer produces for WheelStates, NesStates,
-    BodyState, PoseStamped, TwistStamped and rosgraph_msgs/Clock (tests/test_nodes_logic.py
-    deserializes every one with rclpy and compares field by field). It skips building Python
+    BodyState, PoseStamped, TwistStamped, rosgraph_msgs/Clock and tf2_msgs/TFMessage
+    (tests/test_convert_cdr.py deserializes every one with rclpy and compares field by field). It skips building Python
     message objects, which is most of the cost of publishing at 200 Hz in fast mode.
     """
 
     def __init__(self, world_frame: str, body_frame: str) -> None:
         self.world_tail = _header_tail(world_frame)
         self.body_tail = _header_tail(body_frame)
+        self.tf_tail = _tf_tail(world_frame, body_frame)
 
     @staticmethod
     def _stamp(t: float) -> bytes:
@@ -183,8 +222,9 @@ class StateEncoder:
         return _STAMP.pack(ns // 1_000_000_000, ns % 1_000_000_000)
 
     def encode(self, t: float, x: np.ndarray, lateral_force: np.ndarray, steer_reference: np.ndarray,
-               nes_l: float, nes_force: np.ndarray, enabled: Sequence[bool], u: float) -> dict[str, bytes]:
-        """Bytes per message kind: wheels, nes, body, pose, twist, clock."""
+               nes_l: float, nes_force: np.ndarray, enabled: Sequence[bool], u: float,
+               status: int = 0) -> dict[str, bytes]:
+        """Bytes per message kind: wheels, nes, body (with ``status``), pose, twist, clock, tf."""
         st = self._stamp(t)
         wb = _CDR_LE + st + self.body_tail
         ww = _CDR_LE + st + self.world_tail
@@ -194,8 +234,10 @@ class StateEncoder:
             "wheels": wb + np.concatenate((x[THETA], x[THETA_RATE], x[ALPHA], lateral_force,
                                            steer_reference)).tobytes(),
             "nes": wb + np.concatenate((ey, eyd, nes_force)).tobytes() + bytes(bool(e) for e in enabled),
-            "body": ww + struct.pack("<6d", u, x[I_VY], x[I_WZ], x[I_X], x[I_Y], psi),
+            "body": ww + struct.pack("<7dB", u, x[I_VY], x[I_WZ], x[I_X], x[I_Y], wrap_angle(psi), psi, status),
             "pose": ww + struct.pack("<7d", x[I_X], x[I_Y], 0.0, *yaw_to_quaternion(psi)),
+            "tf": _CDR_LE + b"\x01\x00\x00\x00" + st + self.tf_tail
+                  + struct.pack("<7d", x[I_X], x[I_Y], 0.0, *yaw_to_quaternion(psi)),
             "twist": wb + struct.pack("<6d", u, x[I_VY], 0.0, 0.0, 0.0, x[I_WZ]),
             "clock": _CDR_LE + st,
         }
@@ -239,12 +281,14 @@ class BodySample(NamedTuple):
     yaw_rate: float
     x: float
     y: float
-    heading: float
+    heading: float  # wrapped to (−π, π]
+    heading_unwrapped: float = 0.0
+    status: int = 0  # BodyState.STATUS_*
 
 
 def body_state_from_msg(msg: BodyState) -> BodySample:
     return BodySample(stamp_to_seconds(msg.header.stamp), msg.v_x, msg.v_y, msg.yaw_rate, msg.x, msg.y,
-                      msg.heading)
+                      msg.heading, msg.heading_unwrapped, int(msg.status))
 
 
 # --- steering command -------------------------------------------------------------------------
