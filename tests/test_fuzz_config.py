@@ -319,3 +319,27 @@ def test_node_params_file_sample_exits_2_with_one_line(start_ros_python, tmp_pat
         assert rc == 2, (f.name, rc, out)
         lines = [ln for ln in out.splitlines() if ln.strip() and not ln.startswith("$ ")]  # "$ cmd": the log's
         assert len(lines) == 1 and lines[0].startswith("chassis_sim: error: "), (f.name, out)
+
+
+def test_experiment_file_mutations_give_an_experiment_or_one_line(tmp_path: Path) -> None:
+    """config/experiment.yaml through analysis.experiment.load_experiment: same holes, same rule."""
+    from shimmy_ros.analysis.errors import AnalysisError
+    from shimmy_ros.analysis.experiment import load_experiment
+
+    base = (ROOT / "config" / "experiment.yaml").read_bytes()
+    fixed = [b"experiments:\n  a: &a {speeds: *a}\n", b"experiments: \xff\n",
+             b"experiments:\n  a:\n    speeds: [" + b"9" * 5000 + b"]\n", b"experiments: " + b"[" * 1000 + b"\n"]
+    rng = random.Random(SEED + 2)
+    files = fixed + [MUTATIONS[rng.choice(sorted(MUTATIONS))](rng, base) for _ in range(400 if LONG else 60)]
+    refused = 0
+    for k, data in enumerate(files):
+        f = tmp_path / f"e{k:04d}.yaml"
+        f.write_bytes(data)
+        try:
+            load_experiment(f)
+        except AnalysisError as err:
+            refused += 1
+            assert "\n" not in str(err) and f.name in str(err), str(err)
+        except Exception as err:  # noqa: BLE001 - the point of the test
+            pytest.fail(f"{f.name}: {type(err).__name__}: {str(err)[:300]}")
+    assert refused >= len(fixed)

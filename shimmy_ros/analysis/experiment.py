@@ -37,7 +37,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from shimmy_ros.analysis.errors import ExperimentError
 from shimmy_ros.core.errors import KickRefused
@@ -227,25 +226,36 @@ def load_experiment(path: str | Path | None = None, name: str | None = None) -> 
     """Experiment ``name`` (default: the file's ``default``) of a YAML file (default:
     ``config/experiment.yaml`` of the repository)."""
     p = Path(path) if path is not None else default_experiment_file()
-    try:
-        data = yaml.safe_load(p.read_text())
-    except OSError as err:
-        raise ExperimentError(f"cannot read experiment file {p}: {err.strerror}") from err
-    except yaml.YAMLError as err:
-        raise ExperimentError(f"experiment file {p} is not valid YAML: {err}") from err
+    data = _read_experiment_file(p)
     if not isinstance(data, Mapping) or not isinstance(data.get("experiments"), Mapping):
         raise ExperimentError(f"experiment file {p} must hold a mapping with an 'experiments' mapping")
     exps = data["experiments"]
     key = name or data.get("default") or next(iter(exps))
     if key not in exps:
         raise ExperimentError(f"experiment {key!r} is not in {p}: one of {sorted(exps)}")
-    return experiment_from_dict(str(key), exps[key], str(p))
+    try:
+        return experiment_from_dict(str(key), exps[key], str(p))
+    except ExperimentError as err:
+        raise ExperimentError(f"experiment file {p}: {err}") from None
+
+
+def _read_experiment_file(p: Path) -> Any:
+    """The parsed file; every problem (unreadable, not UTF-8, not YAML, too deep, recursive alias,
+    huge integer) is one ExperimentError line naming the file and the place."""
+    from shimmy_ros.core.errors import ConfigError
+    from shimmy_ros.core.params import read_yaml_file
+
+    try:
+        return read_yaml_file(p, "experiment file")
+    except ConfigError as err:
+        raise ExperimentError(str(err)) from None
 
 
 def experiment_names(path: str | Path | None = None) -> list[str]:
     p = Path(path) if path is not None else default_experiment_file()
-    data = yaml.safe_load(p.read_text()) or {}
-    return sorted((data.get("experiments") or {}).keys())
+    data = _read_experiment_file(p) or {}
+    exps = data.get("experiments") if isinstance(data, Mapping) else None
+    return sorted(str(k) for k in exps) if isinstance(exps, Mapping) else []
 
 
 # ---------------------------------------------------------------------------------------------
