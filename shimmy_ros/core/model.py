@@ -48,12 +48,14 @@ WHEEL_OFFSET = 5  # FVM index of wheel 0's theta; wheel i starts at 5 + 5 i
 # --- parameter vector layout ----------------------------------------------------------------
 P_JW, P_CW, P_GYRO, P_KW, P_KTY, P_D, P_MUFZ, P_B, P_C, P_E, P_SIGMA, P_A = range(12)
 P_MS, P_L, P_KNES, P_CNES, P_DK, P_DC, P_NESON, P_U, P_DREF = range(12, 21)
-N_P_SWS = 21
-P_MV, P_JV, P_LF, P_LR, P_DT = range(21, 26)
-P_MUFZ4 = 26  # 26..29
-P_NESON4 = 30  # 30..33
-P_DREF4 = 34  # 34..37
-N_P_FVM = 38
+P_DLAW, P_C2, P_E0 = range(21, 24)  # NES damping law (0 linear, 1 piecewise quadratic), C_2, e_0
+N_P_SWS = 24
+P_MV, P_JV, P_LF, P_LR, P_DT = range(24, 29)
+P_MUFZ4 = 29  # 29..32
+P_NESON4 = 33  # 33..36
+P_DREF4 = 37  # 37..40
+N_P_FVM = 41
+DAMPING_LAWS = ("linear", "piecewise_quadratic")
 
 LEFT_SIGN = np.array([1.0, -1.0, 1.0, -1.0])
 AXLE_X_SIGN = np.array([1.0, 1.0, -1.0, -1.0])  # front +l_f, rear -l_r
@@ -75,6 +77,8 @@ def _common(cfg: Config, u: float) -> np.ndarray:
     p[P_KNES], p[P_CNES] = n.K_NES, n.C_NES
     p[P_DK] = n.m_s * n.delta_k_s
     p[P_DC] = n.m_s * n.delta_zeta_s
+    p[P_DLAW] = float(DAMPING_LAWS.index(n.damping_law))
+    p[P_C2], p[P_E0] = n.C_2, n.e_0
     p[P_U] = u
     return p
 
@@ -110,9 +114,32 @@ def magic_formula(alpha: float, mufz: float, B: float, C: float, E: float) -> fl
 
 
 @njit(cache=True)
+def nes_damping(ey: float, p: np.ndarray) -> float:
+    """Damping coefficient of the NES [N s/m]: ``C_NES + m_s δζ_s`` (Eq. 18, 25; ``nes.damping_law``
+    linear), plus ``C_2 (|e_y| − e_0)²`` where ``|e_y| > e_0`` for the piecewise-quadratic law."""
+    c = p[P_CNES] + p[P_DC]
+    if p[P_DLAW] > 0.5:
+        ex = abs(ey) - p[P_E0]
+        if ex > 0.0:
+            c += p[P_C2] * ex * ex
+    return c
+
+
+@njit(cache=True)
 def nes_force(ey: float, eyd: float, p: np.ndarray) -> float:
-    """F̃_NES = C_NES e_y' + K_NES e_y³ + m_s δk_s e_y + m_s δζ_s e_y' (Eq. 18, 25) [N]."""
-    return (p[P_CNES] + p[P_DC]) * eyd + p[P_KNES] * ey * ey * ey + p[P_DK] * ey
+    """F̃_NES = c(e_y) e_y' + K_NES e_y³ + m_s δk_s e_y (Eq. 18, 25; c from :func:`nes_damping`) [N]."""
+    return nes_damping(ey, p) * eyd + p[P_KNES] * ey * ey * ey + p[P_DK] * ey
+
+
+@njit(cache=True)
+def nes_force_partials(ey: float, eyd: float, p: np.ndarray) -> tuple[float, float]:
+    """(∂F̃_NES/∂e_y, ∂F̃_NES/∂e_y') of :func:`nes_force` (for Jacobians and monodromy matrices)."""
+    fe = 3.0 * p[P_KNES] * ey * ey + p[P_DK]
+    if p[P_DLAW] > 0.5:
+        ex = abs(ey) - p[P_E0]
+        if ex > 0.0:
+            fe += 2.0 * p[P_C2] * ex * (1.0 if ey > 0.0 else -1.0) * eyd
+    return fe, nes_damping(ey, p)
 
 
 @njit(cache=True)

@@ -407,6 +407,13 @@ SCHEMA: tuple[ParamSpec, ...] = (
        lo_open=False, hi=1e6, runtime=True),
     ParamSpec("nes.enabled", (True, True, True, True), "", "NES active per wheel (FL, FR, RL, RR)",
               kind="bool4", runtime=True),
+    ParamSpec("nes.damping_law", "linear", "", "NES damping law: 'linear' (C_NES e_y', Eq. 18) or "
+              "'piecewise_quadratic' (C_NES + C_2 (|e_y| - e_0)^2 above e_0; docs/global_dynamics.md)",
+              kind="choice", choices=("linear", "piecewise_quadratic")),
+    _f("nes.C_2", 0.0, "N s/m^3", "stroke-quadratic damping coefficient C_2 (damping_law piecewise_quadratic)",
+       lo=0.0, lo_open=False, hi=1e12),
+    _f("nes.e_0", 0.0, "m", "stroke threshold e_0 of the quadratic damping (damping_law piecewise_quadratic)",
+       lo=0.0, lo_open=False, hi=1.0),
     # --- full vehicle (Table 1 lower) -----------------------------------------------------
     _f("vehicle.m_v", 1230.0, "kg", "vehicle mass m_v", hi=1e5),
     _f("vehicle.J_v", 2150.0, "kg m^2", "vehicle yaw inertia J_v", hi=1e6),
@@ -495,6 +502,9 @@ class NesParams:
     delta_k_s: float
     delta_zeta_s: float
     enabled: tuple[bool, bool, bool, bool]
+    damping_law: str = "linear"
+    C_2: float = 0.0
+    e_0: float = 0.0
 
     @property
     def omega_s(self) -> float:

@@ -30,7 +30,10 @@ def _wheel(cfg: Config, u: float, th: float, thd: float, al: float, y: float, yd
     F_nes = 0.0
     if nes_on:
         ey, eyd = y - n.l * th, yd - n.l * thd
-        F_nes = (n.C_NES * eyd + n.K_NES * ey**3 + n.m_s * n.delta_k_s * ey
+        c_nes = n.C_NES
+        if n.damping_law == "piecewise_quadratic" and abs(ey) > n.e_0:
+            c_nes = n.C_NES + n.C_2 * (abs(ey) - n.e_0) ** 2  # docs/global_dynamics.md
+        F_nes = (c_nes * eyd + n.K_NES * ey**3 + n.m_s * n.delta_k_s * ey
                  + n.m_s * n.delta_zeta_s * eyd)
     damping = w.C_w + w.J_wy * w.gamma * u / w.R
     thdd = (-damping * thd - w.K_w * (th - dref) - w.K_t * w.R * w.r * w.gamma**2 * th
