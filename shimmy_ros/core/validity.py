@@ -168,6 +168,12 @@ class ValidityChecker:
         return cls(magic_formula_peak(t.B, t.C, t.E), lateral_acceleration_limit(cfg),
                    limits or ValidityLimits())
 
+    def configure(self, cfg: Config) -> None:
+        """New model parameters (e.g. ``tyre.mu`` changed at run time): peak and friction limit."""
+        t = cfg.tyre
+        self.peak = magic_formula_peak(t.B, t.C, t.E)
+        self.a_max = lateral_acceleration_limit(cfg)
+
     def reset(self, t: float) -> None:
         """Start afresh at ``t`` (after a reset of the state): VALID, no history."""
         self.status, self.since = Validity.VALID, t
@@ -242,3 +248,54 @@ class ValidityChecker:
         self._last = ValidityReport(new, reason if new != Validity.VALID else "", self.since, beta, rate, ratio,
                                     abs(u * yaw_rate))
         return self._last
+
+
+POLICIES = ("continue", "hold", "reset_after")
+
+
+@dataclass
+class ValidityMonitor:
+    """The checker plus the policy of the simulation when lateral stability is lost (``SLIDING``)
+    or the state is ``INVALID``:
+
+    * ``continue`` — report only (the status on the body state, WARN/ERROR on /diagnostics);
+    * ``hold`` — freeze the state (simulation time goes on, the frozen state is published) until
+      the state is reset (``~/reset``); latched, so a frozen state that looks better does not resume;
+    * ``reset_after`` — back to the initial state after ``reset_delay`` seconds (simulation time) in
+      ``SLIDING``/``INVALID`` (0: at once).
+    """
+
+    checker: ValidityChecker
+    policy: str = "continue"
+    reset_delay: float = 2.0  # s
+    held: bool = field(default=False, init=False)
+    resets: int = field(default=0, init=False)
+    holds: int = field(default=0, init=False)
+    _bad_since: float | None = field(default=None, init=False)
+
+    def observe(self, t: float, u: float, v_y: float, yaw_rate: float, slip_angle: np.ndarray) -> tuple[
+            ValidityReport, str]:
+        """Check the sample; returns the report and the action the simulation must take now:
+        ``""`` (none), ``"hold"`` (start holding) or ``"reset"`` (reset the state, then call
+        :meth:`after_reset`)."""
+        rep = self.checker.check(t, u, v_y, yaw_rate, slip_angle)
+        bad = rep.status >= Validity.SLIDING
+        if not bad:
+            self._bad_since = None
+            return rep, ""
+        if self._bad_since is None:
+            self._bad_since = t
+        if self.policy == "hold" and not self.held:
+            self.held = True
+            self.holds += 1
+            return rep, "hold"
+        if self.policy == "reset_after" and t - self._bad_since >= self.reset_delay - 1e-12:
+            self.resets += 1
+            return rep, "reset"
+        return rep, ""
+
+    def after_reset(self, t: float) -> None:
+        """The state was reset at ``t`` (by the policy or ``~/reset``): release a hold, start afresh."""
+        self.held = False
+        self._bad_since = None
+        self.checker.reset(t)
