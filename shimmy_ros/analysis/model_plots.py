@@ -7,7 +7,6 @@ Kept out of the physics core (which imports no matplotlib); the analysis figures
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import matplotlib
 
@@ -40,25 +39,71 @@ def plot_stability_chart(chart: StabilityChart, path: str | Path) -> Path:
     return path
 
 
+WHEEL_STYLE = {"FL": ("tab:red", "-"), "FR": ("tab:orange", "--"), "RL": ("tab:blue", "-"),
+               "RR": ("tab:cyan", "--"), "wheel": ("k", "-")}
+RUN_LABEL = {"no_nes": "without NES", "nes": "with NES"}
+
+
+def envelope(t: np.ndarray, x: np.ndarray, width: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(bin centres, min, max) of ``x`` over consecutive time bins of ``width`` s: the envelope of an
+    oscillation when a bin holds at least one period."""
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if t.size == 0:
+        return t, x, x
+    n = max(1, int(np.floor((t[-1] - t[0]) / width + 1e-9)))  # whole bins; the last takes the rest
+    idx = np.minimum(np.floor((t - t[0]) / width).astype(int), n - 1)
+    lo = np.full(n, np.inf)
+    hi = np.full(n, -np.inf)
+    np.minimum.at(lo, idx, x)
+    np.maximum.at(hi, idx, x)
+    ok = np.isfinite(lo)
+    centres = t[0] + (np.arange(n) + 0.5) * width
+    return centres[ok], lo[ok], hi[ok]
+
+
 def plot_time_history(histories: dict[str, tuple[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]],
-                      path: str | Path, title: str = "") -> Path:
-    """Steer angle θ (top) and NES stroke e_y (bottom) per run and wheel."""
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), dpi=110, sharex=True)
-    style: dict[str, Any] = {"no_nes": {"color": "tab:blue"}, "nes": {"color": "k"}}
+                      path: str | Path, title: str = "", zoom: float = 1.0) -> Path:
+    """Steer angle θ per run and the NES stroke e_y of the run with NES, per wheel: on the left the
+    envelope (min/max per bin of ≥ 3 shimmy periods) over the whole run, on the right the traces of
+    the last ``zoom`` seconds (shaded on the left)."""
+    rows: list[tuple[str, str, dict[str, np.ndarray], np.ndarray]] = []
     for name, (t, thetas, strokes) in histories.items():
-        for j, (wn, th) in enumerate(thetas.items()):
-            ls = ["-", "--", ":", "-."][j % 4]
-            kw = dict(style.get(name, {}), lw=0.8, ls=ls)
-            axes[0].plot(t, th, label=f"{name} {wn}", **kw)
-            if name == "nes":
-                axes[1].plot(t, strokes[wn] * 1e3, label=f"{wn}", **kw)
-    axes[0].set_ylabel("steer angle θ [rad]")
-    axes[1].set_ylabel("NES stroke e_y [mm]")
-    axes[1].set_xlabel("time t [s]")
-    axes[0].legend(fontsize=7, ncol=4, loc="upper right")
-    if axes[1].lines:
-        axes[1].legend(fontsize=7, ncol=4, loc="upper right")
-    axes[0].set_title(title)
+        rows.append((name, "θ", thetas, t))
+        if name == "nes":
+            rows.append((name, "e_y", {k: v * 1e3 for k, v in strokes.items()}, t))
+    fig = plt.figure(figsize=(10, 2.5 * len(rows) + 0.6), dpi=110)
+    gs = fig.add_gridspec(len(rows), 2, width_ratios=(3.0, 1.25))
+    for r, (name, what, sig, t) in enumerate(rows):
+        ax_e = fig.add_subplot(gs[r, 0])
+        ax_z = fig.add_subplot(gs[r, 1], sharey=ax_e)
+        t_end = float(t[-1]) if t.size else 0.0
+        width = max(0.5, t_end / 200.0)
+        z0 = max(float(t[0]) if t.size else 0.0, t_end - zoom)
+        zm = t >= z0
+        for wn, x in sig.items():
+            color, ls = WHEEL_STYLE.get(wn, ("k", "-"))
+            tc, lo, hi = envelope(t, x, width)
+            ax_e.fill_between(tc, lo, hi, color=color, alpha=0.18 if ls == "-" else 0.0, lw=0)
+            ax_e.plot(tc, hi, color=color, ls=ls, lw=1.0, label=wn)
+            ax_e.plot(tc, lo, color=color, ls=ls, lw=1.0)
+            ax_z.plot(t[zm], x[zm], color=color, ls=ls, lw=1.0, label=wn)
+        ax_e.axvspan(z0, t_end, color="gold", alpha=0.35, zorder=0)
+        unit = "θ [rad]" if what == "θ" else "e_y [mm]"
+        quantity = "steer angle" if what == "θ" else "NES stroke"
+        ax_e.set_ylabel(f"{quantity} {unit}\n{RUN_LABEL.get(name, name)}", fontsize=9)
+        ax_e.set_title(f"{quantity}, {RUN_LABEL.get(name, name)}: envelope (min/max per {width:g} s) over the "
+                       "run", fontsize=9)
+        ax_z.set_title(f"last {t_end - z0:g} s (yellow span on the left)", fontsize=9)
+        ax_z.tick_params(labelleft=False)
+        ax_e.grid(alpha=0.3)
+        ax_z.grid(alpha=0.3)
+        ax_e.legend(fontsize=8, ncol=len(sig), loc="upper left")
+        if r == len(rows) - 1:
+            ax_e.set_xlabel("time t [s]")
+            ax_z.set_xlabel("time t [s]")
+    if title:
+        fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path)
