@@ -39,6 +39,14 @@ from shimmy_ros.analysis.targets import (
     reference_amplitude,
     refine_target,
 )
+from shimmy_ros.cli_common import (
+    Command,
+    add_config_arguments,
+    add_output_arguments,
+    emit,
+    load_cfg,
+    standalone_main,
+)
 from shimmy_ros.core.params import Config
 
 DEFAULT_OMEGA_S2 = (1e8, 3.0e9)  # 1/(m s)^2, log-spaced
@@ -274,9 +282,8 @@ def engine_from_args(a: argparse.Namespace, out: Path) -> SweepEngine:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``shimmy nes-optimise``."""
-    from shimmy_ros.analysis.cli import _common
-
-    _common(p, "out/nes_optimise")
+    add_config_arguments(p)
+    add_output_arguments(p, "out/nes_optimise")
     p.add_argument("--speed", type=float, default=20.0, help="design speed u [m/s] (default 20)")
     p.add_argument("--omega-s2", default="1e8:3e9:30", help="ω_s² axis [1/(m s)²], LO:HI:N log-spaced")
     p.add_argument("--zeta-s", default="1:18:30", help="ζ_s axis [1/s], LO:HI:N linear (default 1:18:30)")
@@ -325,9 +332,7 @@ def _starts(text: str) -> list[tuple[float, float]]:
 
 def main(a: argparse.Namespace) -> int:
     """``shimmy nes-optimise``: ε minimisation, six target maps, refinement, step check, robustness."""
-    from shimmy_ros.analysis.cli import _cfg, _emit
-
-    cfg = _cfg(a)
+    cfg = load_cfg(a)
     out = Path(a.out)
     w2 = _axis(a.omega_s2, True, "omega_s2", "1/(m s)^2")
     zs = _axis(a.zeta_s, False, "zeta_s", "1/s")
@@ -355,7 +360,7 @@ def main(a: argparse.Namespace) -> int:
              plot_maps(maps, out / "nes_targets.png", data["epsilon_minimisation"]),
              plot_robustness_bisection(rob, out / "robustness_critical.png") if rob else None]
     summary = summary_text(data)
-    _emit(a, {**data, "files": [str(f) for f in files if f]}, summary + f"\nwritten to {out}/")
+    emit(a, {**data, "files": [str(f) for f in files if f]}, summary + f"\nwritten to {out}/")
     return 0
 
 
@@ -387,21 +392,18 @@ def summary_text(data: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def run(argv: Sequence[str] | None = None, prog: str = "shimmy nes-optimise") -> int:
-    """Entry point with its own parser (``shimmy nes-optimise ARGS``); exit 2 on bad input."""
-    from shimmy_ros.core.errors import ShimmyError
+DESCRIPTION = (
+    "NES design against the global dynamics (Sect. 3.2-3.4): ε minimisation (Nelder-Mead), maps of A_s, A_dis, "
+    "A_BOA, u_is,min, u_is,max, Δu_is over (ω_s², ζ_s) on Dask, refined optima, half-step check, critical "
+    "δk_s/δζ_s. PNG, JSON, CSV to --out.")
+NES_OPTIMISE = Command("nes-optimise", "NES design vs global dynamics: ε minimisation, six target maps, robustness",
+                       add_arguments, main, DESCRIPTION)
+"""The ``shimmy nes-optimise`` command (registered in ``shimmy_ros/cli.py``)."""
 
-    p = argparse.ArgumentParser(prog=prog, description=(
-        "NES design against the global dynamics (Sect. 3.2-3.4): ε minimisation (Nelder-Mead), maps of A_s, A_dis, "
-        "A_BOA, u_is,min, u_is,max, Δu_is over (ω_s², ζ_s) on Dask, refined optima, half-step check, critical "
-        "δk_s/δζ_s. PNG, JSON, CSV to --out."))
-    add_arguments(p)
-    a = p.parse_args(list(sys.argv[1:] if argv is None else argv))
-    try:
-        return main(a)
-    except ShimmyError as err:
-        print(f"{prog}: error: {err}", file=sys.stderr)
-        return 2
+
+def run(argv: Sequence[str] | None = None) -> int:
+    """``python -m shimmy_ros.analysis.nes_optimise ARGS`` (same as ``shimmy nes-optimise ARGS``)."""
+    return standalone_main(NES_OPTIMISE, argv)
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ import numpy as np
 from shimmy_ros.analysis.errors import AnalysisError
 
 CODE_MODULES = ("shimmy_ros.core.model", "shimmy_ros.core.integrate", "shimmy_ros.analysis.targets",
-                "shimmy_ros.analysis.basins", "shimmy_ros.analysis.nes_study", "shimmy_ros.analysis.bifurcation")
+                "shimmy_ros.analysis.basins", "shimmy_ros.analysis.nes_optimise", "shimmy_ros.analysis.nes_study")
 """Modules whose source enters the tile keys."""
 
 

@@ -73,8 +73,8 @@ class TargetRule:
     rtol_trend: float = 0.03
     eps_good: float = 0.5
     n_bisect: int = 9
-    u_scan: tuple[float, ...] = (10.0, 14.0, 18.0, 22.0, 26.0, 30.0, 34.0)
-    u_tol: float = 0.1
+    u_scan: tuple[float, ...] = (12.0, 16.0, 24.0, 28.0, 32.0)
+    u_tol: float = 0.25
     limit: float = 1.5
 
     def __post_init__(self) -> None:
