@@ -11,6 +11,7 @@ import importlib.util
 import os
 import py_compile
 import shutil
+import signal
 import subprocess
 import sys
 import types
@@ -180,6 +181,32 @@ def test_python_package_is_installed(installed: Path) -> None:
         assert (build_dir / "shimmy_ros").resolve() == (ROOT / "shimmy_ros").resolve()
 
 
+# --- the workspace's install/shimmy_ros (scripts/setup.sh → scripts/build_package.sh) -------------
+
+
+def test_setup_installed_the_package_where_ros2_run_finds_it(tmp_path: Path) -> None:
+    """What `ros2 run shimmy_ros chassis_sim` does (ros2pkg's get_executable_path): the package prefix
+    from the ament index on AMENT_PREFIX_PATH (scripts/env.sh), then <prefix>/lib/shimmy_ros/<exe>."""
+    from ament_index_python.packages import get_package_prefix, get_package_share_directory
+
+    prefix = Path(get_package_prefix("shimmy_ros"))
+    assert prefix == ROOT / "install" / "shimmy_ros", f"{prefix}: run scripts/setup.sh (AMENT_PREFIX_PATH?)"
+    assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / "shimmy_ros").is_file()
+    share = Path(get_package_share_directory("shimmy_ros"))
+    assert (share / "config" / "shimmy.yaml").read_text() == (ROOT / "config" / "shimmy.yaml").read_text()
+    assert (share / "launch" / "shimmy.launch.py").read_text() == LAUNCH_FILE.read_text()
+    lib = prefix / "lib" / "shimmy_ros"
+    assert sorted(p.name for p in lib.iterdir()) == sorted(EXECUTABLES)
+    for name in EXECUTABLES:
+        assert os.access(lib / name, os.X_OK), name
+    r = subprocess.run([str(lib / "chassis_sim"), "--help"], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0 and r.stdout.startswith("usage: chassis_sim"), r.stdout + r.stderr
+    r = subprocess.run([str(lib / "bringup"), "--dry-run"], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0 and "chassis_sim" in r.stdout, r.stderr
+
+
 # --- launch file ----------------------------------------------------------------------------------
 
 
@@ -188,7 +215,7 @@ def test_launch_file_compiles(tmp_path: Path) -> None:
 
 
 class _Recorded:
-    """Stand-in for launch / launch_ros classes: records its arguments."""
+    """Stand-in for a launch / launch_ros class: records its arguments."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         self.args = args
@@ -197,67 +224,150 @@ class _Recorded:
     def __eq__(self, other: object) -> bool:
         return type(self) is type(other) and vars(self) == vars(other)
 
+    def __hash__(self) -> int:
+        return id(self)
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.args}, {self.kwargs})"
 
 
-def _stub_classes() -> dict[str, Any]:
-    names = [
-        "LaunchDescription",
-        "DeclareLaunchArgument",
-        "LaunchConfiguration",
-        "PathJoinSubstitution",
-        "Node",
-        "FindPackageShare",
-        "ParameterValue",
-    ]
-    return {name: type(name, (_Recorded,), {}) for name in names}
+class _LaunchConfiguration(_Recorded):
+    def perform(self, context: dict[str, str]) -> str:
+        return context[self.args[0]]
 
 
-def test_launch_description_structure(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Run generate_launch_description() against stand-ins of launch/launch_ros (not on pip)."""
-    c = _stub_classes()
-    modules = {
-        "launch": {"LaunchDescription": c["LaunchDescription"]},
-        "launch.actions": {"DeclareLaunchArgument": c["DeclareLaunchArgument"]},
-        "launch.substitutions": {
-            "LaunchConfiguration": c["LaunchConfiguration"],
-            "PathJoinSubstitution": c["PathJoinSubstitution"],
-        },
-        "launch_ros": {},
-        "launch_ros.actions": {"Node": c["Node"]},
-        "launch_ros.substitutions": {"FindPackageShare": c["FindPackageShare"]},
-        "launch_ros.parameter_descriptions": {"ParameterValue": c["ParameterValue"]},
-    }
-    for name, attrs in modules.items():
-        module = types.ModuleType(name)
-        module.__dict__.update(attrs)
-        monkeypatch.setitem(sys.modules, name, module)
+LAUNCH_API = {
+    "launch": ["LaunchDescription"],
+    "launch.actions": ["DeclareLaunchArgument", "EmitEvent", "LogInfo", "OpaqueFunction", "RegisterEventHandler",
+                       "TimerAction"],
+    "launch.event_handlers": ["OnProcessExit"],
+    "launch.events": ["Shutdown", "matches_action"],
+    "launch.events.process": ["SignalProcess"],
+    "launch.substitutions": ["LaunchConfiguration"],
+    "launch_ros": [],
+    "launch_ros.actions": ["Node"],
+}
+"""The names the launch file imports: a fake of each (launch/launch_ros have no pip wheels)."""
+
+
+@pytest.fixture
+def fake_launch(monkeypatch: pytest.MonkeyPatch) -> tuple[Any, dict[str, Any]]:
+    """The launch file's module, loaded against recording fakes of launch/launch_ros."""
+    c: dict[str, Any] = {}
+    for mod, names in LAUNCH_API.items():
+        module = types.ModuleType(mod)
+        for name in names:
+            c[name] = _LaunchConfiguration if name == "LaunchConfiguration" else type(name, (_Recorded,), {})
+            setattr(module, name, c[name])
+        monkeypatch.setitem(sys.modules, mod, module)
     spec = importlib.util.spec_from_file_location("shimmy_launch_under_test", LAUNCH_FILE)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
+    return module, c
 
-    ld: Any = module.generate_launch_description()
-    assert isinstance(ld, c["LaunchDescription"])
+
+def _expand(module: Any, c: dict[str, Any], **values: str) -> tuple[list[Any], list[Any], dict[str, Any]]:
+    """generate_launch_description() evaluated with launch arguments ``values`` (others: defaults):
+    (declared arguments, actions of the OpaqueFunction, {executable: Node})."""
+    ld = module.generate_launch_description()
     (entities,) = ld.args
-    arguments = {e.args[0]: e.kwargs for e in entities if isinstance(e, c["DeclareLaunchArgument"])}
-    nodes = [e for e in entities if isinstance(e, c["Node"])]
+    declared = [e for e in entities if isinstance(e, c["DeclareLaunchArgument"])]
+    (opaque,) = [e for e in entities if isinstance(e, c["OpaqueFunction"])]
+    context = {e.args[0]: e.kwargs["default_value"] for e in declared} | values
+    actions = opaque.kwargs["function"](context)
+    nodes: dict[str, Any] = {}
+    for a in actions:
+        for n in [a] if isinstance(a, c["Node"]) else a.kwargs.get("actions", []):
+            if isinstance(n, c["Node"]):
+                nodes[n.kwargs["executable"]] = n
+    return declared, actions, nodes
 
-    assert arguments["use_sim_time"]["default_value"] == "false"
-    params_file = c["LaunchConfiguration"]("params_file")
-    assert arguments["params_file"]["default_value"] == c["PathJoinSubstitution"](
-        [c["FindPackageShare"]("shimmy_ros"), "config", "shimmy.yaml"]
-    )
-    assert (ROOT / "config" / "shimmy.yaml").is_file()
 
-    by_exe = {n.kwargs["executable"]: n.kwargs for n in nodes}
-    assert len(nodes) == 4
-    assert set(by_exe) == {"chassis_sim", "shimmy_estimator", "steer_by_wire", "recorder"}
-    use_sim_time = c["LaunchConfiguration"]("use_sim_time")
-    sim_time = {"use_sim_time": c["ParameterValue"](use_sim_time, value_type=bool)}
-    for exe, kwargs in by_exe.items():
-        assert kwargs["package"] == "shimmy_ros"
-        assert kwargs["parameters"][0] == params_file, exe
-        expected = [params_file] if exe == "chassis_sim" else [params_file, sim_time]
-        assert kwargs["parameters"] == expected, exe
+def test_launch_arguments_are_bringups_options(fake_launch: tuple[Any, dict[str, Any]]) -> None:
+    from shimmy_ros import bringup, suite
+
+    module, c = fake_launch
+    declared, _, _ = _expand(module, c)
+    assert [(e.args[0], e.kwargs["default_value"]) for e in declared] == [(n, d) for n, d, _ in suite.LAUNCH_ARGUMENTS]
+    # every bringup option is a launch argument (same name with _), and the defaults agree
+    options = {a.dest for a in bringup.build_parser()._actions} - {"help", "dry_run"}
+    renamed = {"no_estimator": "estimator", "no_steer_by_wire": "steer_by_wire"}
+    assert {renamed.get(o, o) for o in options} <= {n for n, _, _ in suite.LAUNCH_ARGUMENTS} | {"record"}
+    assert suite.options_from_strings({n: d for n, d, _ in suite.LAUNCH_ARGUMENTS}) == suite.SuiteOptions()
+
+
+@pytest.mark.parametrize("values, argv", [
+    ({}, []),
+    ({"fast": "true", "duration": "30", "record": "true", "record_dir": "/tmp/bags", "speed": "25",
+      "max_rtf": "10"}, ["--fast", "--duration", "30", "--record", "/tmp/bags", "--speed", "25", "--max-rtf", "10"]),
+    ({"sim_time": "true", "steer_by_wire": "false", "log_level": "warn"},
+     ["--sim-time", "--no-steer-by-wire", "--log-level", "warn"]),
+])
+def test_launch_starts_what_bringup_starts(fake_launch: tuple[Any, dict[str, Any]], values: dict[str, str],
+                                          argv: list[str]) -> None:
+    """Same nodes, same start order, same command-line options and -p parameters as bringup."""
+    from shimmy_ros import bringup, suite
+
+    module, c = fake_launch
+    _, actions, nodes = _expand(module, c, **values)
+    params = str(ROOT / "config" / "shimmy.yaml")
+    cmds = bringup.node_commands(bringup.build_parser().parse_args(argv), Path(params))
+    assert list(nodes) == [name for name, _ in cmds]  # start order
+    # followers started at once, chassis_sim after start_delay (a TimerAction), last
+    followers = [a for a in actions if isinstance(a, c["Node"])]
+    assert [n.kwargs["executable"] for n in followers] == [name for name, _ in cmds[:-1]]
+    timer = actions[-1]
+    assert isinstance(timer, c["TimerAction"]) and timer.kwargs["period"] == suite.SuiteOptions().start_delay
+    assert timer.kwargs["actions"] == [nodes["chassis_sim"]]
+    for name, cmd in cmds:
+        kw = nodes[name].kwargs
+        ros = cmd.index("--ros-args")
+        assert kw["arguments"] == cmd[3:ros], name  # after `python -m module`
+        ros_params = {cmd[i + 1].split(":=")[0]: cmd[i + 1].split(":=")[1] for i in range(ros, len(cmd))
+                      if cmd[i] == "-p"}
+        extra = kw["parameters"][1] if len(kw["parameters"]) > 1 else {}
+        assert kw["parameters"][0] == params
+        assert {k: suite.ros_value(v) for k, v in extra.items()} == ros_params, name
+        assert ("--log-level" in cmd) == ("--log-level" in kw["ros_arguments"])
+    assert nodes["chassis_sim"].kwargs["parameters"][1]["wait_for_subscribers"] == len(cmds) - 1
+
+
+def test_launch_stops_in_the_suites_order(fake_launch: tuple[Any, dict[str, Any]]) -> None:
+    """chassis_sim ends → drain → SIGINT to steer_by_wire, its exit → the estimator, … the recorder
+    last, then Shutdown; a follower that dies first makes chassis_sim the first one stopped."""
+    module, c = fake_launch
+
+    def handlers(actions: list[Any]) -> dict[Any, Any]:
+        return {h.args[0].kwargs["target_action"]: h.args[0].kwargs["on_exit"] for h in actions
+                if isinstance(h, c["RegisterEventHandler"])}
+
+    def exit_event(node: Any, rc: int) -> Any:
+        return types.SimpleNamespace(action=node, returncode=rc)
+
+    def signalled(actions: list[Any]) -> Any:
+        (emit,) = [a for a in actions if isinstance(a, c["EmitEvent"])]
+        ev = emit.kwargs["event"]
+        assert isinstance(ev, c["SignalProcess"]) and ev.kwargs["signal_number"] == signal.SIGINT
+        return ev.kwargs["process_matcher"].args[0]
+
+    _, actions, nodes = _expand(module, c, record="true")
+    on_exit = handlers(actions)
+    assert set(on_exit) == set(nodes.values())
+    out = on_exit[nodes["chassis_sim"]](exit_event(nodes["chassis_sim"], 0), None)
+    (timer,) = [a for a in out if isinstance(a, c["TimerAction"])]
+    assert timer.kwargs["period"] == 1.0  # drain
+    stopped = [signalled(timer.kwargs["actions"])]
+    while True:
+        out = on_exit[stopped[-1]](exit_event(stopped[-1], 0), None)
+        if any(isinstance(a, c["EmitEvent"]) and isinstance(a.kwargs["event"], c["Shutdown"]) for a in out):
+            break
+        stopped.append(signalled(out))
+    names = {v: k for k, v in nodes.items()}
+    assert [names[n] for n in stopped] == ["steer_by_wire", "shimmy_estimator", "recorder"]
+
+    _, actions, nodes = _expand(module, c, record="true")
+    on_exit = handlers(actions)
+    out = on_exit[nodes["shimmy_estimator"]](exit_event(nodes["shimmy_estimator"], -9), None)
+    assert signalled(out) is nodes["chassis_sim"]
+    assert any(isinstance(a, c["LogInfo"]) and "ended unexpectedly" in a.kwargs["msg"] for a in out)
