@@ -9,6 +9,14 @@ count of received and written messages is compared with the publisher's count.
     scripts/ros-python benchmarks/bench_recorder.py --rates 1000 10000 --duration 10
 
 Prints one line per rate and the highest rate recorded with zero loss (target: >= 5000 msg/s).
+
+``--compare`` runs every rate with three recorder configurations and prints the recorder's CPU
+time per message, the price of each choice:
+
+* ``default``: ``chunk_interval`` 1 s (a chunk is written at least every second, so a SIGKILL
+  loses at most about 1 s) and ``drain_batch`` 100 (the callback takes queued messages itself);
+* ``size-only``: ``chunk_interval`` 0 (chunks written only when 768 KiB are full);
+* ``public-API``: ``drain_batch`` 0 (one message per executor callback: only public rclpy API).
 """
 
 from __future__ import annotations
@@ -79,11 +87,20 @@ def cpu_seconds(pid: int) -> float:
         return float("nan")
 
 
-def run_rate(rate: float, duration: float, out: Path, env: dict[str, str]) -> dict[str, float]:
-    rec_log = out / f"recorder_{int(rate)}.log"
+VARIANTS = {
+    "default": [],
+    "size-only": ["--ros-args", "-p", "chunk_interval:=0.0"],
+    "public-API": ["--ros-args", "-p", "drain_batch:=0"],
+}
+
+
+def run_rate(rate: float, duration: float, out: Path, env: dict[str, str], variant: str = "default"
+             ) -> dict[str, float]:
+    rec_log = out / f"recorder_{int(rate)}_{variant}.log"
     with open(rec_log, "wb") as log:
         rec = subprocess.Popen(
-            [sys.executable, "-m", "shimmy_ros.nodes.recorder", "-o", str(out / f"bag_{int(rate)}"), "--topics", TOPIC],
+            [sys.executable, "-m", "shimmy_ros.nodes.recorder", "-o", str(out / f"bag_{int(rate)}_{variant}"),
+             "--topics", TOPIC, *VARIANTS[variant]],
             cwd=ROOT,
             env=env,
             stdout=log,
@@ -91,14 +108,21 @@ def run_rate(rate: float, duration: float, out: Path, env: dict[str, str]) -> di
             stdin=subprocess.DEVNULL,
         )
         try:
-            pub = subprocess.run(
+            pub = subprocess.Popen(
                 [sys.executable, __file__, "--publish", "--rate", str(rate), "--duration", str(duration)],
                 cwd=ROOT,
                 env=env,
-                capture_output=True,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
                 text=True,
-                timeout=duration * 4 + 60,
             )
+            deadline = time.monotonic() + 60
+            while f"recording {TOPIC} [" not in rec_log.read_text(errors="replace"):
+                if time.monotonic() > deadline or pub.poll() is not None:
+                    break
+                time.sleep(0.01)
+            cpu_start = cpu_seconds(rec.pid)  # subscribed; the publisher waits 0.5 s before sending
+            pub_out, pub_err = pub.communicate(timeout=duration * 4 + 60)
             cpu_end = cpu_seconds(rec.pid)
             time.sleep(1.5)  # let the recorder take what is acknowledged
         finally:
@@ -108,9 +132,9 @@ def run_rate(rate: float, duration: float, out: Path, env: dict[str, str]) -> di
             except subprocess.TimeoutExpired:
                 rec.kill()
                 rec.wait()
-    m = re.search(r"published (\d+) in ([\d.]+) s acked=(\w+)", pub.stdout)
+    m = re.search(r"published (\d+) in ([\d.]+) s acked=(\w+)", pub_out)
     if not m:
-        raise RuntimeError(f"publisher failed:\n{pub.stdout}\n{pub.stderr}")
+        raise RuntimeError(f"publisher failed:\n{pub_out}\n{pub_err}")
     text = rec_log.read_text(errors="replace")
     r = re.search(rf"\]: {re.escape(TOPIC)}: received (\d+), written (\d+)", text)
     if not r:
@@ -124,6 +148,7 @@ def run_rate(rate: float, duration: float, out: Path, env: dict[str, str]) -> di
         "written": int(r.group(2)),
         "acked": m.group(3) == "True",
         "recorder_cpu": cpu_end,
+        "recording_cpu": cpu_end - cpu_start,
     }
 
 
@@ -133,6 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=5.0, help="seconds of publishing per rate")
     p.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "57")))
     p.add_argument("--keep", metavar="DIR", help="keep bags and logs in DIR (default: a temporary folder)")
+    p.add_argument("--compare", action="store_true",
+                   help="run each rate with the default, size-only and public-API recorder configurations")
     p.add_argument("--publish", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--rate", type=float, default=1000.0, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -150,24 +177,31 @@ def main(argv: list[str] | None = None) -> int:
         f"{os.cpu_count()} CPUs"
     )
     print(
-        f"{'target':>8} {'sent/s':>8} {'published':>10} {'received':>9} {'written':>8} {'lost':>6} "
-        f"{'rec. CPU':>9}  result   (rec. CPU: recorder process total, start-up included)"
+        f"{'variant':>10} {'target':>8} {'sent/s':>8} {'published':>10} {'received':>9} {'written':>8} {'lost':>6} "
+        f"{'rec. CPU':>9} {'us/msg':>7}  result   (rec. CPU: recorder process total, start-up included; "
+        "us/msg: recorder CPU while the stream ran / written)"
     )
     best = 0.0
     results: list[tuple[float, bool]] = []
+    variants = list(VARIANTS) if args.compare else ["default"]
     try:
         for rate in sorted(args.rates):
-            res = run_rate(rate, args.duration, out, env)
-            lost = res["published"] - res["written"]
-            ok = lost == 0 and res["received"] == res["written"] and res["acked"]
-            print(
-                f"{rate:8.0f} {res['pub_rate']:8.0f} {res['published']:10d} {res['received']:9d} "
-                f"{res['written']:8d} {lost:6d} {res['recorder_cpu']:8.1f}s  {'zero loss' if ok else 'LOSS'}",
-                flush=True,
-            )
-            results.append((res["pub_rate"], ok))
-            if ok:
-                best = max(best, res["pub_rate"])
+            for variant in variants:
+                res = run_rate(rate, args.duration, out, env, variant)
+                lost = res["published"] - res["written"]
+                ok = lost == 0 and res["received"] == res["written"] and res["acked"]
+                per_msg = 1e6 * res["recording_cpu"] / max(res["written"], 1)
+                print(
+                    f"{variant:>10} {rate:8.0f} {res['pub_rate']:8.0f} {res['published']:10d} {res['received']:9d} "
+                    f"{res['written']:8d} {lost:6d} {res['recorder_cpu']:8.1f}s {per_msg:7.1f}  "
+                    f"{'zero loss' if ok else 'LOSS'}",
+                    flush=True,
+                )
+                if variant != "default":
+                    continue
+                results.append((res["pub_rate"], ok))
+                if ok:
+                    best = max(best, res["pub_rate"])
     finally:
         if tmp is not None:
             tmp.cleanup()

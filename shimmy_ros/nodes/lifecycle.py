@@ -32,11 +32,12 @@ A ``loop`` may return another code (e.g. the experiment runner's 1 for a failed 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from types import FrameType
 from typing import TYPE_CHECKING, Any
 
@@ -71,7 +72,10 @@ class StopFlag:
 
     def install(self) -> StopFlag:
         if not self._old:
-            self._old = {s: signal.signal(s, self._handler) for s in (signal.SIGINT, signal.SIGTERM)}
+            self._old = {s: signal.signal(s, self._handler) for s in STOP_SIGNALS}
+            # A launcher may start the process with these signals blocked (see
+            # blocked_stop_signals): one sent before this moment is pending and arrives now.
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
         return self
 
     def restore(self) -> None:
@@ -92,6 +96,22 @@ class StopFlag:
 
 
 _FLAG: StopFlag | None = None
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def blocked_stop_signals() -> Iterator[None]:
+    """Block SIGINT/SIGTERM in the calling thread while the body starts child processes.
+
+    A child inherits the signal mask: a stop signal sent to it before its interpreter has run
+    :func:`install` (Python's start-up takes 0.05-0.3 s, during which a SIGTERM would kill it
+    and a SIGINT raise KeyboardInterrupt) stays pending and is delivered to the StopFlag once
+    the handlers are in place. Signals to this process in the meantime are delivered on exit."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def install() -> StopFlag:
@@ -159,10 +179,15 @@ def spin_ready(executor: Executor, limit: int = 1000) -> int:
 
 def run_node(prog: str, argv: Sequence[str] | None, parser: argparse.ArgumentParser,
              make_node: Callable[[argparse.Namespace], Node],
-             loop: Callable[[Any, Executor, StopFlag], int] | None = None) -> int:
-    """The common ``main`` (see the module docstring for the steps and the exit status)."""
+             loop: Callable[[Any, Executor, StopFlag], int] | None = None, *,
+             start_when_stopped: bool = False) -> int:
+    """The common ``main`` (see the module docstring for the steps and the exit status).
+
+    ``start_when_stopped``: build the node even when a signal arrived during the start-up (the
+    loop is still skipped), for a node whose ``close()`` leaves a result, e.g. the recorder's
+    empty but valid bag."""
     stop = install()
-    if stop:
+    if stop and not start_when_stopped:
         return _stopped(prog, stop, EXIT_OK)
     args_list = list(sys.argv[1:] if argv is None else argv)
 
@@ -181,7 +206,7 @@ def run_node(prog: str, argv: Sequence[str] | None, parser: argparse.ArgumentPar
         args = parser.parse_args([a for a in user if a != "--"])
     except SystemExit as ex:  # --help (0) or a bad option (2, argparse printed the line)
         return ex.code if isinstance(ex.code, int) else EXIT_USAGE
-    if stop:
+    if stop and not start_when_stopped:
         return _stopped(prog, stop, EXIT_OK)
     try:
         rclpy.init(args=[prog, *args_list], signal_handler_options=SignalHandlerOptions.NO)
@@ -191,7 +216,7 @@ def run_node(prog: str, argv: Sequence[str] | None, parser: argparse.ArgumentPar
     node: Node | None = None
     rc = EXIT_OK
     try:
-        if not stop:  # a signal during the start-up skips the rest of it
+        if not stop or start_when_stopped:  # a signal during the start-up skips the rest of it
             node = make_node(args)
             executor.add_node(node)
         if node is not None and not stop:

@@ -29,28 +29,17 @@ import argparse
 import functools
 import importlib
 import re
-import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from types import FrameType
 from typing import Any
 
 import rclpy
-import rclpy.utilities
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.expand_topic_name import expand_topic_name
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy,
@@ -59,14 +48,17 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_policy_name_from_kind,
 )
-from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import MessageInfo
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 
+from shimmy_ros.core.errors import ConfigError
+from shimmy_ros.core.params import ParamSpec
+from shimmy_ros.nodes.lifecycle import EXIT_FAILURE, StopFlag, run_node
+from shimmy_ros.nodes.parameters import NodeParameters, ParameterNode, node_spec, parameter_table
 from shimmy_ros.recording.errors import RecordingError
 from shimmy_ros.recording.msgdefs import MessageDefinitions, split_type_name
-from shimmy_ros.recording.writer import DEFAULT_CHUNK_SIZE, BagWriter, QosProfile
+from shimmy_ros.recording.writer import DEFAULT_CHUNK_INTERVAL, DEFAULT_CHUNK_SIZE, BagWriter, QosProfile
 
 NODE_NAME = "recorder"
 _STEADY = ClockType.STEADY_TIME
@@ -84,6 +76,7 @@ class RecorderConfig:
     max_bag_size: int = 0
     max_bag_duration: float = 0.0
     chunk_size: int = DEFAULT_CHUNK_SIZE
+    chunk_interval: float = DEFAULT_CHUNK_INTERVAL
     compression: str = "none"
     qos_depth: int = 0
     poll_period: float = 0.5
@@ -92,83 +85,57 @@ class RecorderConfig:
     drain_batch: int = 100
 
 
-_DESCRIPTIONS: dict[str, tuple[str, Any]] = {
-    # name: (description, constraint)
-    "topics": (
-        "Topics to record (names are expanded in the node namespace); empty: every topic that appears on the graph",
-        None,
-    ),
-    "exclude": (
-        "Regular expressions (re.search); a topic matching any of them is not recorded, "
-        "e.g. ['^/rosout$', '^/parameter_events$']",
-        None,
-    ),
-    "include_hidden": ("Also record hidden topics (a name token starting with '_')", None),
-    "output_dir": ("Folder in which the bag directory <prefix>_YYYY_MM_DD-HH_MM_SS is created", None),
-    "prefix": ("Bag directory name prefix", None),
-    "max_bag_size": (
-        "Start a new .mcap file when the current one reaches this size [bytes]; 0: never",
-        IntegerRange(from_value=0, to_value=2**62, step=0),
-    ),
-    "max_bag_duration": (
-        "Start a new .mcap file when the current one spans this much log time [s]; 0: never",
-        FloatingPointRange(from_value=0.0, to_value=1e9, step=0.0),
-    ),
-    "chunk_size": (
-        "Uncompressed MCAP chunk size [bytes]; a SIGKILL loses at most the chunk in memory",
-        IntegerRange(from_value=1024, to_value=2**30, step=0),
-    ),
-    "compression": ("MCAP chunk compression: none (rosbag2's default), zstd or lz4", None),
-    "qos_depth": (
-        "History of the recording subscriptions: 0 = keep-all (default; with chassis_sim's keep-all "
-        "reliable publishers the simulation is paced by the recorder and nothing is lost), N = keep-last N",
-        IntegerRange(from_value=0, to_value=1_000_000, step=0),
-    ),
-    "poll_period": (
-        "Period of the graph poll that finds new topics and publishers [s] (steady clock)",
-        FloatingPointRange(from_value=0.05, to_value=60.0, step=0.0),
-    ),
-    "diagnostics_period": (
-        "Period of the status on /diagnostics [s] (steady clock); 0: off",
-        FloatingPointRange(from_value=0.0, to_value=3600.0, step=0.0),
-    ),
-    "drain_batch": (
-        "Messages a topic's callback takes from its queue after the one the executor handed over "
-        "(fewer executor cycles under load); 0: one message per callback",
-        IntegerRange(from_value=0, to_value=100_000, step=0),
-    ),
-    "msgdef_paths": (
-        "Extra install prefixes searched for share/<pkg>/msg/<Type>.msg before AMENT_PREFIX_PATH",
-        None,
-    ),
-}
 _COMPRESSIONS = ("none", "zstd", "lz4")
+_D = RecorderConfig()
+
+RECORDER_SPECS: tuple[ParamSpec, ...] = (
+    node_spec("topics", _D.topics, "", "topics to record (names are expanded in the node namespace); empty: "
+              "every topic that appears on the graph", kind="str_list", runtime=False),
+    node_spec("exclude", _D.exclude, "", "regular expressions (re.search); a topic matching any of them is not "
+              "recorded, e.g. ['^/rosout$', '^/parameter_events$']", kind="str_list", runtime=False),
+    node_spec("include_hidden", _D.include_hidden, "", "also record hidden topics (a name token starting with '_')",
+              kind="bool", runtime=False),
+    node_spec("output_dir", _D.output_dir, "", "folder in which the bag directory <prefix>_YYYY_MM_DD-HH_MM_SS is "
+              "created", kind="str", runtime=False),
+    node_spec("prefix", _D.prefix, "", "bag directory name prefix", kind="str", runtime=False),
+    node_spec("max_bag_size", _D.max_bag_size, "bytes", "start a new .mcap file when the current one reaches this "
+              "size; 0: never", 0, 2**62, kind="int", runtime=False),
+    node_spec("max_bag_duration", _D.max_bag_duration, "s", "start a new .mcap file when the current one spans "
+              "this much log time; 0: never", 0.0, 1e9, runtime=False),
+    node_spec("chunk_size", _D.chunk_size, "bytes", "uncompressed MCAP chunk size (a chunk is written when it "
+              "reaches this size or chunk_interval, whichever comes first)", 1024, 2**30, kind="int",
+              runtime=False),
+    node_spec("chunk_interval", _D.chunk_interval, "s", "longest time a received message stays in the open chunk "
+              "(memory) before the chunk is written, so a SIGKILL loses at most about this much; 0: by size only",
+              0.0, 3600.0, runtime=False),
+    node_spec("compression", _D.compression, "", "MCAP chunk compression: none (rosbag2's default), zstd or lz4",
+              kind="choice", choices=_COMPRESSIONS, runtime=False),
+    node_spec("qos_depth", _D.qos_depth, "", "history of the recording subscriptions: 0 = keep-all (default; "
+              "with chassis_sim's keep-all reliable publishers the simulation is paced by the recorder and nothing "
+              "is lost), N = keep-last N", 0, 1_000_000, kind="int", runtime=False),
+    node_spec("poll_period", _D.poll_period, "s", "period of the graph poll that finds new topics and publishers "
+              "(steady clock)", 0.05, 60.0, runtime=False),
+    node_spec("diagnostics_period", _D.diagnostics_period, "s", "period of the status on /diagnostics (steady "
+              "clock); 0: off", 0.0, 3600.0, runtime=False),
+    node_spec("drain_batch", _D.drain_batch, "", "messages a topic's callback takes from its queue after the one "
+              "the executor handed over (fewer executor cycles under load); 0: one message per callback", 0,
+              100_000, kind="int", runtime=False),
+    node_spec("msgdef_paths", _D.msgdef_paths, "", "extra install prefixes searched for share/<pkg>/msg/<Type>.msg "
+              "before AMENT_PREFIX_PATH", kind="str_list", runtime=False),
+)
 
 
-def _validate(name: str, value: Any) -> str | None:
-    """Reason why ``value`` is not acceptable for parameter ``name`` (None if it is)."""
-    desc = _DESCRIPTIONS.get(name)
-    if desc is None:
-        return None
-    rng = desc[1]
-    if isinstance(rng, IntegerRange | FloatingPointRange):
-        if not isinstance(value, int | float) or isinstance(value, bool):
-            return f"parameter {name} = {value!r}: expected a number"
-        if value < rng.from_value:
-            return f"parameter {name} = {value!r} is below the minimum {rng.from_value}"
-        if value > rng.to_value:
-            return f"parameter {name} = {value!r} is above the maximum {rng.to_value}"
-    if name == "compression" and value not in _COMPRESSIONS:
-        return f"parameter compression = {value!r}: expected one of {', '.join(_COMPRESSIONS)}"
-    if name == "exclude":
-        for pattern in value or []:
-            try:
-                re.compile(pattern)
-            except re.error as err:
-                return f"parameter exclude: {pattern!r} is not a valid regular expression ({err})"
-    if name in ("output_dir",) and not value:
-        return f"parameter {name} must not be empty"
-    return None
+def build_config(values: Mapping[str, Any]) -> RecorderConfig:
+    """The validated configuration (cross-field rules after each value's own check); ConfigError
+    with one line naming parameter, value and rule."""
+    for pattern in values.get("exclude", ()):
+        try:
+            re.compile(pattern)
+        except re.error as err:
+            raise ConfigError(f"exclude: {pattern!r} is not a valid regular expression ({err})") from None
+    if not values.get("output_dir", _D.output_dir):
+        raise ConfigError("output_dir = '' must not be empty")
+    return RecorderConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
 
 
 def qos_from_rclpy(q: QoSProfile) -> QosProfile:
@@ -289,13 +256,13 @@ class _TopicCallback:
         st.written += 1
 
 
-class Recorder(Node):
+class Recorder(ParameterNode):
     """The recorder node (see the module docstring)."""
 
     def __init__(self, **kwargs: Any):
         super().__init__(NODE_NAME, **kwargs)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.config = self._declare_parameters()
+        self.params = NodeParameters(self, RECORDER_SPECS, build_config)
+        self.config: RecorderConfig = self.params.declare()
         self._steady = Clock(clock_type=_STEADY)
         self._defs = MessageDefinitions(self.config.msgdef_paths)
         self._exclude = [re.compile(p) for p in self.config.exclude]
@@ -311,6 +278,7 @@ class Recorder(Node):
             max_bag_size=self.config.max_bag_size,
             max_bag_duration=self.config.max_bag_duration,
             chunk_size=self.config.chunk_size,
+            chunk_interval=self.config.chunk_interval,
             compression=self.config.compression,
             definitions=self._defs,
         )
@@ -321,37 +289,23 @@ class Recorder(Node):
             self._diag_timer = self.create_timer(
                 self.config.diagnostics_period, self._publish_diagnostics, clock=self._steady
             )
+        self._chunk_timer = None
+        if self.config.chunk_interval > 0:  # an old chunk is written also when no message follows
+            self._chunk_timer = self.create_timer(
+                min(max(self.config.chunk_interval / 4, 0.01), 0.25), self._flush_due, clock=self._steady
+            )
         what = ", ".join(sorted(self._wanted)) if self._wanted else "all topics"
         self.get_logger().info(f"recording {what} to {self.writer.path}")
         self._poll()
 
-    # -- parameters ---------------------------------------------------------------------------
-
-    def _declare_parameters(self) -> RecorderConfig:
-        defaults = RecorderConfig()
-        values: dict[str, Any] = {}
-        for name, (description, rng) in _DESCRIPTIONS.items():
-            default = getattr(defaults, name)
-            desc = ParameterDescriptor(description=description, read_only=True)
-            if isinstance(rng, IntegerRange):
-                desc.integer_range = [rng]
-            elif isinstance(rng, FloatingPointRange):
-                desc.floating_point_range = [rng]
-            if isinstance(default, tuple):
-                # rclpy types an empty list default as BYTE_ARRAY, which then refuses a string
-                # list override: declare the type only (unset = the empty default).
-                value: list[str] | None = self.declare_parameter(name, Parameter.Type.STRING_ARRAY, desc).value
-                values[name] = tuple(value) if value is not None else default
-            else:
-                values[name] = self.declare_parameter(name, default, desc).value
-        return RecorderConfig(**values)
-
-    def _on_set_parameters(self, params: list[Parameter[Any]]) -> SetParametersResult:
-        for p in params:
-            reason = _validate(p.name, p.value)
-            if reason:
-                return SetParametersResult(successful=False, reason=reason)
-        return SetParametersResult(successful=True)
+    def _flush_due(self) -> None:
+        if self.write_error is not None or self._closed:
+            return
+        try:
+            self.writer.flush_due()
+        except RecordingError as err:
+            self.write_error = str(err)
+            self.get_logger().error(f"write failed, recording stopped: {err}")
 
     # -- graph --------------------------------------------------------------------------------
 
@@ -537,9 +491,10 @@ class Recorder(Node):
 
     def close(self) -> str:
         """Finish the bag (idempotent: the first call also logs the counts of every topic and
-        the problems still open); returns the one-line summary."""
+        the problems still open, and prints the summary on stdout); returns the one-line summary."""
         counts = self.counts()
-        if not self._closed:
+        first = not self._closed
+        if first:
             self._closed = True
             try:
                 self.writer.close()
@@ -553,10 +508,25 @@ class Recorder(Node):
         received = sum(r for r, _ in counts.values())
         written = sum(w for _, w in counts.values())
         files = self.writer.files
-        return (
+        summary = (
             f"recorder: received {received}, wrote {written} messages on {len(counts)} topics to "
             f"{self.writer.path} ({len(files)} file{'s' if len(files) != 1 else ''})"
         )
+        if first:
+            print(summary, flush=True)
+        return summary
+
+    def finish(self) -> int:
+        """Close the bag; the exit status: 0, or 1 after a write error (one line on stderr)."""
+        try:
+            self.close()
+        except RecordingError as err:
+            print(f"recorder: error finishing the bag: {err}", file=sys.stderr, flush=True)
+            return EXIT_FAILURE
+        if self.write_error:
+            print(f"recorder: error: {self.write_error}", file=sys.stderr, flush=True)
+            return EXIT_FAILURE
+        return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -574,10 +544,9 @@ def build_parser() -> argparse.ArgumentParser:
             "      -p topics:=\"['/wheel_states']\" -p exclude:=\"['^/rosout$']\" \\\n"
             "      -p max_bag_size:=100000000 -p use_sim_time:=true\n"
             "  python -m shimmy_ros.nodes.recorder -o /tmp/bags --topics /wheel_states /body_state\n"
-            "Parameters (all read-only): topics, exclude, include_hidden, output_dir, prefix,\n"
-            "max_bag_size [bytes], max_bag_duration [s], chunk_size [bytes], compression, qos_depth,\n"
-            "poll_period [s], diagnostics_period [s], msgdef_paths; and use_sim_time.\n"
-            "The options above set some of them and win over --ros-args -p."
+            "The options above set some parameters and win over --ros-args -p. A bad value stops the\n"
+            "recorder with one line and exit status 2. Parameters (all read-only) and use_sim_time:\n"
+            + parameter_table(RECORDER_SPECS)
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -608,54 +577,18 @@ def _overrides(args: argparse.Namespace) -> list[Parameter[Any]]:
     return out
 
 
+def _loop(node: Recorder, executor: Executor, stop: StopFlag) -> int:
+    while rclpy.ok() and not stop and node.write_error is None:
+        executor.spin_once(timeout_sec=0.1)
+    return node.finish()  # a signal from here on is only counted (lifecycle.StopFlag)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    user_args = rclpy.utilities.remove_ros_args(args=argv)
-    args = build_parser().parse_args([a for a in user_args if a != "--"])
-    stop = {"signal": 0}
-    node: Recorder | None = None
-
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        stop["signal"] = signum
-        if node is not None:
-            node.stop_requested = True
-
-    rclpy.init(args=["recorder", *argv], signal_handler_options=SignalHandlerOptions.NO)
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    rc = 0
-    summary = ""
-    executor = SingleThreadedExecutor()
-    try:
-        node = Recorder(parameter_overrides=_overrides(args))
-        executor.add_node(node)
-        while rclpy.ok() and not node.stop_requested and not stop["signal"]:
-            executor.spin_once(timeout_sec=0.2)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (RecordingError, ParameterException, OSError) as err:
-        print(f"recorder: error: {err}", file=sys.stderr, flush=True)
-        rc = 1
-    finally:
-        # A second signal during the finish must not interrupt it.
-        for s in old:
-            signal.signal(s, signal.SIG_IGN)
-        if node is not None:
-            try:
-                summary = node.close()
-            except RecordingError as err:
-                print(f"recorder: error finishing the bag: {err}", file=sys.stderr, flush=True)
-                rc = 1
-            if node.write_error:
-                rc = 1
-            executor.remove_node(node)
-            node.destroy_node()
-        executor.shutdown(timeout_sec=1.0)
-        rclpy.try_shutdown()
-        for s, h in old.items():
-            signal.signal(s, h)
-    if summary:
-        print(summary, flush=True)
-    return rc
+    """The recorder process (life cycle, exit status: :mod:`shimmy_ros.nodes.lifecycle`). A signal
+    at any moment after the interpreter started leaves a finished bag: before the node exists
+    the start-up completes (the bag is created) and the bag is closed empty."""
+    return run_node(NODE_NAME, argv, build_parser(), lambda a: Recorder(parameter_overrides=_overrides(a)),
+                    _loop, start_when_stopped=True)
 
 
 if __name__ == "__main__":

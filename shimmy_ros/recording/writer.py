@@ -10,7 +10,10 @@ on), message indexes and a summary. Messages are passed as already-serialized CD
 
 The file is written unbuffered: every finished chunk is in the operating system's hands as soon
 as it is written, so a process killed with SIGKILL leaves every complete chunk on disk
-(see :mod:`.recover`).
+(see :mod:`.recover`). A chunk is finished when it reaches ``chunk_size`` bytes or when its first
+message is ``chunk_interval`` seconds (monotonic clock) old, whichever comes first, so what a
+SIGKILL can lose is bounded in time at any message rate; :meth:`BagWriter.flush_due` finishes an
+old chunk also when no further message arrives (the recorder calls it from a timer).
 """
 
 from __future__ import annotations
@@ -40,6 +43,8 @@ PathLike = str | os.PathLike[str]
 METADATA_VERSION = 9
 METADATA_FILENAME = "metadata.yaml"
 DEFAULT_CHUNK_SIZE = 768 * 1024
+DEFAULT_CHUNK_INTERVAL = 1.0
+"""Longest time [s] a message waits in the open chunk (in memory) before the chunk is written."""
 LIBRARY = f"shimmy_ros recorder (mcap-python {_MCAP_VERSION})"
 #: RMW_DURATION_INFINITE in nanoseconds (what rclpy reports for an unset deadline/lifespan).
 INFINITE_NS = 0x7FFFFFFFFFFFFFFF
@@ -310,6 +315,8 @@ class BagWriter:
     :param max_bag_duration: start a new file when the current one spans this many seconds of
         log time (0: never).
     :param chunk_size: uncompressed chunk size in bytes.
+    :param chunk_interval: finish the open chunk once its first message is this many seconds old
+        (monotonic clock; checked at each write and by :meth:`flush_due`); 0: by size only.
     :param compression: chunk compression, ``"none"`` (rosbag2's default), ``"zstd"`` or ``"lz4"``.
     :param definitions: where ``.msg`` definitions are looked up (default: ``AMENT_PREFIX_PATH``
         plus ``msgdef_paths``).
@@ -324,6 +331,7 @@ class BagWriter:
         max_bag_size: int = 0,
         max_bag_duration: float = 0.0,
         chunk_size: int = DEFAULT_CHUNK_SIZE,
+        chunk_interval: float = 0.0,
         compression: str = "none",
         definitions: MessageDefinitions | None = None,
         msgdef_paths: Sequence[PathLike] | None = None,
@@ -337,11 +345,15 @@ class BagWriter:
             raise BagWriterError(f"max_bag_duration must be >= 0 s, got {max_bag_duration}")
         if chunk_size < 1:
             raise BagWriterError(f"chunk_size must be >= 1 byte, got {chunk_size}")
+        if not chunk_interval >= 0:
+            raise BagWriterError(f"chunk_interval must be >= 0 s, got {chunk_interval}")
         if compression not in _COMPRESSION:
             raise BagWriterError(f"compression must be one of none, zstd, lz4; got {compression!r}")
         self.max_bag_size = int(max_bag_size)
         self.max_bag_duration_ns = int(round(max_bag_duration * 1e9))
         self.chunk_size = int(chunk_size)
+        self.chunk_interval = float(chunk_interval)
+        self.chunks_by_time = 0  #: chunks finished because of chunk_interval
         self.compression = compression or "none"
         self.definitions = definitions or MessageDefinitions(msgdef_paths)
         self.library = library
@@ -369,6 +381,7 @@ class BagWriter:
         self._schema_ids: dict[str, int] = {}
         self._pending = 0
         self._last_pos = 0
+        self._chunk_t0: float | None = None  # monotonic time of the open chunk's first message
         self._closed = False
         self._open_file()
 
@@ -458,11 +471,40 @@ class BagWriter:
         info.message_count += 1
         current.note(topic, log_time)
         pos = self._out.pos
-        if pos != self._last_pos:
+        if pos != self._last_pos:  # the writer finished a chunk (by size), this message included
             self._last_pos = pos
             self._pending = 0
+            self._chunk_t0 = None
         else:
             self._pending += len(data) + _MESSAGE_OVERHEAD
+            if self.chunk_interval:
+                now = time.monotonic()
+                if self._chunk_t0 is None:
+                    self._chunk_t0 = now
+                elif now - self._chunk_t0 >= self.chunk_interval:
+                    self._flush_chunk()
+
+    def flush_due(self, now: float | None = None) -> bool:
+        """Finish the open chunk if its first message is ``chunk_interval`` s old (monotonic);
+        True if a chunk was written. Cheap: call it periodically."""
+        t0 = self._chunk_t0
+        if t0 is None or not self.chunk_interval or self._closed:
+            return False
+        if (time.monotonic() if now is None else now) - t0 < self.chunk_interval:
+            return False
+        self._flush_chunk()
+        return True
+
+    def _flush_chunk(self) -> None:
+        assert self._writer is not None and self._out is not None
+        try:
+            self._writer.flush()
+        except OSError as err:
+            raise BagWriterError(f"cannot write to {self._files[-1].path}: {err}") from err
+        self.chunks_by_time += 1
+        self._last_pos = self._out.pos
+        self._pending = 0
+        self._chunk_t0 = None
 
     def split(self) -> Path:
         """Finish the current file and start the next one; returns the new file's path."""
@@ -474,8 +516,11 @@ class BagWriter:
 
     def flush(self) -> None:
         """Write the chunk in progress now (a smaller chunk; use sparingly)."""
-        if self._writer is not None and not self._closed:
+        if self._writer is not None and self._out is not None and not self._closed:
             self._writer.flush()
+            self._last_pos = self._out.pos
+            self._pending = 0
+            self._chunk_t0 = None
 
     def metadata(self) -> dict[str, Any]:
         """The ``metadata.yaml`` mapping for the bag as it is now."""
@@ -540,6 +585,7 @@ class BagWriter:
         self._schema_ids = {}
         self._pending = 0
         self._last_pos = out.pos
+        self._chunk_t0 = None
         for topic in self._topics.values():
             self._register(topic)
 
@@ -589,6 +635,7 @@ __all__ = [
     "qos_profiles_yaml",
     "write_metadata",
     "DEFAULT_CHUNK_SIZE",
+    "DEFAULT_CHUNK_INTERVAL",
     "METADATA_VERSION",
     "INFINITE_NS",
 ]
