@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import signal
 import subprocess
@@ -114,8 +115,27 @@ def test_bringup_reports_a_node_that_fails(ros_env: dict[str, str], start_ros_py
                           "--no-estimator", "--no-steer-by-wire"], name="bringup")
     assert p.wait(60.0) == 2, p.output()  # type: ignore[attr-defined]
     out = p.output()  # type: ignore[attr-defined]
-    assert "simulation.speed = -5.0 is out of range" in out and "ended unexpectedly with status 2" in out
+    assert "simulation.speed = -5.0 is out of range" in out and "ended unexpectedly (exited with status 2)" in out
 
+
+
+def test_bringup_with_a_follower_killed_by_sigkill(ros_env: dict[str, str],
+                                                   start_ros_python: Callable[..., object]) -> None:
+    """A follower killed with SIGKILL: bringup stops the others in order and exits 1 (README's table)."""
+    p = start_ros_python(["-m", "shimmy_ros.bringup", "--start-delay", "0.5", "--stop-timeout", "20"],
+                         name="bringup", stop_timeout=60.0)
+    assert p.wait_for_output("[chassis_sim     ] [INFO]", 60.0), p.output()  # type: ignore[attr-defined]
+    m = re.search(r"started shimmy_estimator \(pid (\d+)\)", p.output())  # type: ignore[attr-defined]
+    assert m, p.output()  # type: ignore[attr-defined]
+    os.kill(int(m.group(1)), signal.SIGKILL)
+    assert p.wait(90.0) == 1, p.output()  # type: ignore[attr-defined]
+    out = p.output()  # type: ignore[attr-defined]
+    assert "shimmy_estimator ended unexpectedly (killed by SIGKILL): stopping the suite" in out
+    assert out.index("stopping chassis_sim") < out.index("stopping steer_by_wire")
+    for name in ("chassis_sim", "steer_by_wire"):
+        assert f"{name} exited with status 0" in out, name  # stopped cleanly by SIGINT, not forced
+    assert "shimmy_estimator killed by SIGKILL" in out and "exit status 1" in out
+    assert "Traceback" not in out
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-q"]))
