@@ -185,7 +185,24 @@ def run_node(prog: str, argv: Sequence[str] | None, parser: argparse.ArgumentPar
 
     ``start_when_stopped``: build the node even when a signal arrived during the start-up (the
     loop is still skipped), for a node whose ``close()`` leaves a result, e.g. the recorder's
-    empty but valid bag."""
+    empty but valid bag.
+
+    When it returns, SIGINT and SIGTERM are ignored in a node process: the interpreter's finalisation (DDS teardown
+    included) resets Python-level handlers to the defaults, and a late second signal would then
+    turn a clean exit into 130/143."""
+    try:
+        return _run_node(prog, argv, parser, make_node, loop, start_when_stopped)
+    finally:
+        if is_node_process():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(s, signal.SIG_IGN)
+        elif _FLAG is not None:  # run in another program (a test): its handlers come back
+            _FLAG.restore()
+
+
+def _run_node(prog: str, argv: Sequence[str] | None, parser: argparse.ArgumentParser,
+              make_node: Callable[[argparse.Namespace], Node],
+              loop: Callable[[Any, Executor, StopFlag], int] | None, start_when_stopped: bool) -> int:
     stop = install()
     if stop and not start_when_stopped:
         return _stopped(prog, stop, EXIT_OK)
