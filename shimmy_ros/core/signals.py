@@ -13,9 +13,10 @@
 
 **What counts as an oscillation** (:func:`estimate_window`). The window holds an oscillation when
 the signal minus its least-squares line crosses zero at least ``2·min_cycles`` times (2 cycles by
-default) and its dominant frequency — an interior maximum of the spectrum of the detrended
-signal — lies in the plausible band ``[max(frequency_min, min_cycles/T), min(frequency_max,
-0.4·f_sample)]`` (defaults 1 … 30 Hz, window ``T``). Otherwise the estimate says "no oscillation":
+default), is more than round-off (1e-9 of the signal), and its dominant frequency — an interior
+maximum of the spectrum of the detrended signal — lies in the plausible band
+``[max(frequency_min, min_cycles/T), min(frequency_max, 0.4·f_sample)]`` (defaults 1 … 30 Hz,
+window ``T``). Otherwise the estimate says "no oscillation":
 frequency 0, amplitude 0, trend steady. A wheel that slides (steer angle drifting) or is at rest at a
 steer angle is therefore not reported as shimmy, and the frequency is never negative or outside the
 band.
@@ -112,6 +113,9 @@ def oscillation_frequency(t: np.ndarray, x: np.ndarray, frequency_min: float = F
     span = float(t[-1] - t[0])
     dt = span / (t.size - 1)
     r = detrend(t, x)
+    # the residual of a straight line is round-off: no oscillation below ~1e-9 of the signal
+    if float(np.max(np.abs(r))) <= 1e-9 * float(np.max(np.abs(x))) + 1e-15:
+        return 0.0
     if zero_crossings(r) < 2.0 * min_cycles:
         return 0.0
     lo = max(frequency_min, min_cycles / span)

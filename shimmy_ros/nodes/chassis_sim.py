@@ -47,11 +47,13 @@ from rosgraph_msgs.msg import Clock
 from shimmy_msgs.msg import BodyState, NesStates, SteeringCommand, WheelStates
 from shimmy_msgs.srv import Kick
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
 
 from shimmy_ros.core.errors import ConfigError, KickRefused
 from shimmy_ros.core.integrate import VehicleStepper
 from shimmy_ros.core.params import SCHEMA, SPEC, WHEELS, Config, ParamSpec, default_config
 from shimmy_ros.core.steering import CommandGate
+from shimmy_ros.core.validity import POLICIES, Validity, ValidityChecker, ValidityMonitor, ValidityReport
 from shimmy_ros.core.vehicle import VehicleSim
 from shimmy_ros.nodes import convert
 from shimmy_ros.nodes.lifecycle import StopFlag, run_node, spin_ready
@@ -62,6 +64,7 @@ from shimmy_ros.nodes.parameters import (
     overrides_from_args,
     parameter_table,
 )
+from shimmy_ros.nodes.qos import qos_text
 
 NODE_NAME = "chassis_sim"
 MODES = ("realtime", "fast")
@@ -97,6 +100,12 @@ NODE_SPECS: tuple[ParamSpec, ...] = (
               runtime=False),
     node_spec("body_frame", "base_link", "", "frame_id of the body-frame twist and of the wheel/NES states",
               kind="str", runtime=False),
+    node_spec("validity_policy", "continue", "", "when the state loses lateral stability or leaves the model's "
+              "range of validity (BodyState.status SLIDING/INVALID): 'continue' (report only), 'hold' (freeze "
+              "the state until ~/reset), 'reset_after' (initial state after validity_reset_delay)", kind="choice",
+              choices=POLICIES),
+    node_spec("validity_reset_delay", 2.0, "s", "validity_policy reset_after: simulation time in SLIDING/INVALID "
+              "before the reset", 0.0, 1e4),
 )
 ALL_SPECS = SCHEMA + NODE_SPECS
 
@@ -111,6 +120,9 @@ COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability
                          durability=DurabilityPolicy.VOLATILE)
 # /clock: reliable publisher (matches rclpy's best-effort clock subscription and reliable recorders).
 CLOCK_QOS = STATE_QOS
+# /tf: what tf2's TransformBroadcaster uses (reliable, keep-last 100, volatile).
+TF_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)
 
 TOPICS = (
     ("/chassis/wheel_states", "shimmy_msgs/msg/WheelStates", "publish_rate"),
@@ -118,8 +130,10 @@ TOPICS = (
     ("/chassis/body_state", "shimmy_msgs/msg/BodyState", "publish_rate"),
     ("/chassis/pose", "geometry_msgs/msg/PoseStamped", "publish_rate"),
     ("/chassis/twist", "geometry_msgs/msg/TwistStamped", "publish_rate"),
+    ("/tf", "tf2_msgs/msg/TFMessage", "publish_rate"),
     ("/clock", "rosgraph_msgs/msg/Clock", "clock_rate"),
-    ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "1/diagnostics_period (wall clock)"),
+    ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "1/diagnostics_period (wall clock) and at once on "
+     "a validity change"),
 )
 MAX_LAG = 0.25  # s behind schedule before a real-time resync
 FAST_SPIN_PERIOD = 2e-3  # s of wall time between executor passes in fast mode
@@ -143,6 +157,8 @@ class SimSettings:
     wait_timeout: float
     world_frame: str
     body_frame: str
+    validity_policy: str
+    validity_reset_delay: float
     steps_per_publish: int
     steps_per_clock: int
 
@@ -169,6 +185,10 @@ class ChassisSim(ParameterNode):
         cfg, st = self.cfg, self.st
         self.vehicle = VehicleSim(cfg)  # state, kick, reset, parameter swap, recovery (core)
         self.gate = CommandGate(st.steer_limit, st.command_timeout, st.stale_ramp_rate)
+        # range of validity / lateral stability of the state and the policy (core/validity.py)
+        self.validity = ValidityMonitor(ValidityChecker.from_config(cfg), st.validity_policy,
+                                        st.validity_reset_delay)
+        self._validity: ValidityReport | None = None
         self._warm_up()
 
         # The hot publishers get no QoS-event handlers: each one would add two entities to every
@@ -182,6 +202,7 @@ class ChassisSim(ParameterNode):
         self.pub_pose = self.create_publisher(PoseStamped, "/chassis/pose", STATE_QOS, event_callbacks=quiet)
         self.pub_twist = self.create_publisher(TwistStamped, "/chassis/twist", STATE_QOS, event_callbacks=quiet)
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS, event_callbacks=quiet)
+        self.pub_tf = self.create_publisher(TFMessage, "/tf", TF_QOS, event_callbacks=quiet)
         self._state_pubs = (self.pub_wheels, self.pub_nes, self.pub_body, self.pub_pose, self.pub_twist)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
         self._cmd_sub = self.create_subscription(SteeringCommand, "/steering/command", self._on_command,
@@ -263,6 +284,8 @@ class ChassisSim(ParameterNode):
         cfg, st = built
         if any(k in SPEC for k in changed):
             self.vehicle.apply_config(cfg)  # keeps the steering reference and untouched NES flags
+            self.validity.checker.configure(cfg)
+        self.validity.policy, self.validity.reset_delay = st.validity_policy, st.validity_reset_delay
         self.gate.steer_limit = st.steer_limit
         self.gate.timeout = st.command_timeout
         self.gate.ramp_rate = st.stale_ramp_rate
@@ -292,6 +315,7 @@ class ChassisSim(ParameterNode):
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         self.vehicle.reset()
+        self.validity.after_reset(self.sim_time)
         resp.success = True
         resp.message = (f"state reset to the initial state at t = {self.sim_time:.4f} s "
                         "(simulation time continues)")
@@ -332,7 +356,10 @@ class ChassisSim(ParameterNode):
                 f"reference ramps to 0 at {self.gate.ramp_rate:g} rad/s")
         v.set_reference(ref)
         n = max(1, min(self._next_state, self._next_clock) - v.steps)
-        self._note_recoveries(v.advance(n))
+        if self.validity.held:
+            v.stepper.steps += n  # validity_policy hold: the state is frozen, the time goes on
+        else:
+            self._note_recoveries(v.advance(n))
         states = v.steps >= self._next_state
         clock = v.steps >= self._next_clock
         if states:
@@ -351,20 +378,70 @@ class ChassisSim(ParameterNode):
             if clock:
                 self.pub_clock.publish(convert.clock_msg(v.time))
             return
+        status = self._check_validity(v.time)  # (may reset the state: validity_policy reset_after)
         n_rec = v.recoveries
         fy, fnes = v.outputs()
         self._note_recoveries(v.recoveries - n_rec)
         t = v.time
         # hand-written CDR (convert.StateEncoder): publishing bytes skips building message objects
-        b = self.encoder.encode(t, v.state, fy, v.steer_reference, v.nes_lever, fnes, v.nes_enabled, v.speed)
+        b = self.encoder.encode(t, v.state, fy, v.steer_reference, v.nes_lever, fnes, v.nes_enabled, v.speed,
+                                status)
         self.pub_wheels.publish(b["wheels"])
         self._pub_times.append(time.monotonic())
         self.pub_nes.publish(b["nes"])
         self.pub_body.publish(b["body"])
         self.pub_pose.publish(b["pose"])
         self.pub_twist.publish(b["twist"])
+        self.pub_tf.publish(b["tf"])
         if clock:
             self.pub_clock.publish(b["clock"])
+
+    def _check_validity(self, t: float) -> int:
+        """Classify the state (core/validity.py), apply validity_policy, and on a change of the
+        status log it and publish /diagnostics at once. Returns the BodyState.STATUS_* value."""
+        v = self.vehicle
+        prev = self._validity.status if self._validity is not None else Validity.VALID
+        rep, action = self.validity.observe(t, v.speed, v.v_y, v.yaw_rate, v.slip_angle)
+        self._validity = rep
+        if rep.status != prev:
+            text = f"state {prev.name} -> {rep.status.name} at t = {t:.3f} s" + (f": {rep.reason}" if rep.reason
+                                                                                    else "")
+            if rep.status >= Validity.SLIDING:
+                self.get_logger().error(text)
+            elif rep.status > prev:
+                self.get_logger().warning(text)
+            else:
+                self.get_logger().info(text)
+        if action == "hold":
+            self.get_logger().error(f"validity_policy hold: state frozen at t = {t:.3f} s until ~/reset")
+        elif action == "reset":
+            self.get_logger().error(f"validity_policy reset_after: state reset to the initial state at t = {t:.3f} s "
+                                    f"after {self.validity.reset_delay:g} s in {rep.status.name}")
+            v.reset()
+            self.validity.after_reset(t)
+        if rep.status != prev or action:
+            self.publish_diagnostics(time.monotonic())  # promptly, not only every diagnostics_period
+        return int(self.validity.checker.status)
+
+    def _validity_status(self, t: float) -> Any:
+        rep, mon = self._validity, self.validity
+        chk = mon.checker
+        values: dict[str, Any] = {
+            "sim_time": t, "status": rep.status.name if rep else "VALID", "since": rep.since if rep else 0.0,
+            "sideslip": rep.sideslip if rep else 0.0, "sideslip_rate": rep.sideslip_rate if rep else 0.0,
+            "slip_ratio_to_peak": rep.slip_ratio if rep else 0.0,
+            "lateral_demand": rep.lateral_demand if rep else 0.0, "friction_limit": chk.a_max,
+            "slip_angle_peak": chk.peak.slip_angle, "policy": mon.policy, "held": mon.held,
+            "policy_resets": mon.resets, "holds": mon.holds, "status_changes": chk.changes,
+            **{f"entered_{k.lower()}": n for k, n in chk.counts.items() if k != "VALID"}}
+        if rep is None or rep.status == Validity.VALID:
+            level, msg = "OK", "inside the model's range of validity, laterally stable"
+        else:
+            level = rep.level
+            msg = f"{rep.status.name} since t = {rep.since:.3f} s: {rep.reason}"
+        if mon.held:
+            msg += "; state held (validity_policy hold) until ~/reset"
+        return convert.diagnostic_status(f"{NODE_NAME}: validity", level, msg, values)
 
     # -- diagnostics ---------------------------------------------------------------------------
     def jitter(self) -> tuple[float, float, int]:
@@ -408,8 +485,9 @@ class ChassisSim(ParameterNode):
         else:
             cmd_level, cmd_msg = "OK", "fresh"
         arr = DiagnosticArray()
-        convert.seconds_to_stamp(t, arr.header.stamp)
+        convert.diagnostics_stamp(arr)  # wall clock, like every node (docs/nodes.md "Time bases")
         arr.status = [
+            self._validity_status(t),
             convert.diagnostic_status(f"{NODE_NAME}: integrator", integ_level, integ_msg, {
                 "sim_time": t, "steps": self.vehicle.steps, "status": self.vehicle.status.name,
                 "recoveries": self.recoveries, "last_failure": self.last_failure or "none",
@@ -564,8 +642,9 @@ class ChassisSim(ParameterNode):
 
 # --------------------------------------------------------------------------------------------
 def topics_text() -> str:
-    rows = [f"  {name}  ({typ}, reliable, keep-last 100, rate: {rate})" for name, typ, rate in TOPICS]
-    rows.append("  /steering/command  (shimmy_msgs/msg/SteeringCommand, subscribed, reliable, keep-last 100)")
+    qos = {"/tf": TF_QOS, "/clock": CLOCK_QOS}
+    rows = [f"  {name}  ({typ}, {qos_text(qos.get(name, STATE_QOS))}, rate: {rate})" for name, typ, rate in TOPICS]
+    rows.append(f"  /steering/command  (shimmy_msgs/msg/SteeringCommand, subscribed, {qos_text(COMMAND_QOS)})")
     return "\n".join(rows)
 
 
