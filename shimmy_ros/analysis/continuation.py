@@ -387,8 +387,11 @@ def _continue(sysm: System, Y0: np.ndarray, t0: np.ndarray, u_range: tuple[float
             continue
         Y, it, A, sh = res
         new = make_pt(Y, A, sh, cur.t)
+        if new.t @ cur.t < 0.9 and step > ds_min:  # sharp turn: the step may have jumped or turned back
+            step = max(0.5 * step, ds_min)
+            continue
         # special points between cur and new
-        tiny = min(new.amps[first_key], cur.amps[first_key]) < amp_min
+        tiny = min(new.amps[first_key], cur.amps[first_key]) < 0.4 * amp_min
         for k, typ in enumerate(("fold", "PD", "NS")):
             a, b = cur.tests[k], new.tests[k]
             if np.sign(a) != np.sign(b) and np.isfinite(a) and np.isfinite(b) and not tiny:
@@ -401,7 +404,9 @@ def _continue(sysm: System, Y0: np.ndarray, t0: np.ndarray, u_range: tuple[float
             end = (end[0], "u_range")
             break
         shrinking = new.amps[first_key] < cur.amps[first_key]
-        if new.amps[first_key] < amp_min and shrinking and len(pts) > 3:
+        near_h = min((abs(h - un) for h in hopf_us), default=np.inf)
+        if shrinking and len(pts) > 3 and (new.amps[first_key] < 0.4 * amp_min or (
+                new.amps[first_key] < amp_min and near_h < 0.05)):
             end = (end[0], "hopf")
             hu = min(hopf_us, key=lambda h: abs(h - un)) if len(hopf_us) else un
             special.append(SpecialPoint("hopf", float(hu), Tn, 0.0, [], len(pts) - 1,
@@ -416,6 +421,13 @@ def _continue(sysm: System, Y0: np.ndarray, t0: np.ndarray, u_range: tuple[float
             step = min(step * 1.4, ds_max)
         elif it >= 6:
             step = max(step * 0.6, ds_min)
+    uniq: list[SpecialPoint] = []
+    for sp in special:  # a closed loop may pass a point twice
+        if not any(o.type == sp.type and abs(o.u - sp.u) < 1e-6 * max(1.0, abs(sp.u))
+                   and abs(o.amp_steer_angle - sp.amp_steer_angle) < 1e-6 * max(sp.amp_steer_angle, 1e-9)
+                   for o in uniq):
+            uniq.append(sp)
+    special = uniq
     n = len(pts)
     Ys = np.array([q.Y for q in pts]) * c.S[None, :]
     mu = np.array([q.mu for q in pts])
@@ -489,7 +501,7 @@ def _hopf_start(sysm: System, u_h: float, amp0: float) -> tuple[np.ndarray, np.n
     return X / c.S, t
 
 
-def lyapunov_coefficient(sysm: System, u: float, h: float = 1e-4) -> dict[str, float]:
+def lyapunov_coefficient(sysm: System, u: float, h: float = 1e-4) -> dict[str, Any]:
     """First Lyapunov coefficient ``l1`` at the equilibrium x = 0 for parameter ``u`` (a Hopf point).
 
     Kuznetsov (Elements of Applied Bifurcation Theory, 3rd ed., Eq. 3.20 and Sect. 8.7):
@@ -554,10 +566,11 @@ def lyapunov_coefficient(sysm: System, u: float, h: float = 1e-4) -> dict[str, f
     b11 = Bc(q, qb)
     b20 = Bc(q, q)
     term = np.conj(pv) @ Cc(q, q, qb)
-    if np.linalg.norm(b11) > 1e-12 * max(1.0, np.linalg.norm(A)):
+    a_norm = float(np.linalg.norm(A))
+    if float(np.linalg.norm(b11)) > 1e-12 * max(1.0, a_norm):
         h11 = np.linalg.lstsq(A, b11, rcond=None)[0]
         term -= 2 * (np.conj(pv) @ Bc(q, h11))
-    if np.linalg.norm(b20) > 1e-12 * max(1.0, np.linalg.norm(A)):
+    if float(np.linalg.norm(b20)) > 1e-12 * max(1.0, a_norm):
         h20 = np.linalg.solve(2j * om * np.eye(d) - A, b20)
         term += np.conj(pv) @ Bc(qb, h20)
     l1 = float(np.real(term) / (2 * om))
@@ -603,7 +616,7 @@ class Attractor:
 
     u: float
     theta0: float
-    kind: str  # 'equilibrium' | 'periodic' | 'quasi-periodic' | 'diverged'
+    kind: str  # 'equilibrium' | 'periodic' | 'quasi-periodic' | 'transient' | 'diverged'
     n_section: int
     section_spread: float  # (max − min)/mean of θ on the section
     period: float  # time between returns (× k for period-k) [s]
@@ -614,14 +627,17 @@ class Attractor:
 
 def poincare_classify(hist: np.ndarray, dt: float, u: float, theta0: float, tol: float = 2e-3,
                       max_k: int = 6, a_eq: float = 1e-5) -> Attractor:
-    """Periodic (period-k, k ≤ ``max_k``) vs quasi-periodic from the section θ' = 0, θ' decreasing."""
+    """Periodic (period-k, k ≤ ``max_k``: the section values repeat after k returns within ``tol``
+    relative) vs quasi-periodic (they fill a band, going up and down) vs transient (they drift
+    monotonically: not settled) from the section θ' = 0, θ' decreasing, of a history ``hist``."""
     th, thd = hist[:, 0], hist[:, 1]
     amp = float(np.max(np.abs(th))) if th.size else 0.0
     if amp < a_eq:
         return Attractor(u, theta0, "equilibrium", 0, 0.0, float("nan"), amp, 0, hist[-1].copy())
     idx = np.nonzero((thd[:-1] > 0) & (thd[1:] <= 0))[0]
     if idx.size < 2 * max_k + 2:
-        return Attractor(u, theta0, "quasi-periodic", int(idx.size), float("nan"), float("nan"), amp, 0, hist[-1].copy())
+        return Attractor(u, theta0, "transient", int(idx.size), float("nan"), float("nan"), amp, 0,
+                         hist[-1].copy())
     a = thd[idx] / (thd[idx] - thd[idx + 1])
     xs = hist[idx] + a[:, None] * (hist[idx + 1] - hist[idx])
     ts = (idx + a) * dt
@@ -632,8 +648,10 @@ def poincare_classify(hist: np.ndarray, dt: float, u: float, theta0: float, tol:
         if np.max(dv) <= tol * np.mean(np.abs(vals)):
             period = float(np.mean(ts[k:] - ts[:-k]))
             return Attractor(u, theta0, "periodic", int(idx.size), spread, period, amp, k, xs[-1 - k].copy())
-    return Attractor(u, theta0, "quasi-periodic", int(idx.size), spread, float(np.mean(np.diff(ts))), amp, 0,
-                     xs[-1].copy())
+    dv = np.diff(vals)
+    turns = int(np.sum(dv[1:] * dv[:-1] < 0))
+    kind = "quasi-periodic" if turns >= 0.2 * dv.size else "transient"  # a monotone drift is no attractor
+    return Attractor(u, theta0, kind, int(idx.size), spread, float(np.mean(np.diff(ts))), amp, 0, xs[-1].copy())
 
 
 def brute_force_attractors(cfg: Config, nes: bool, speeds: Sequence[float], theta0s: Sequence[float],
@@ -701,7 +719,17 @@ def continue_cycles(cfg: Config, nes: bool, u_range: Sequence[float] = (5.0, 45.
     if max_points < 2:
         raise ContinuationError(f"max_points = {max_points!r} is out of range: allowed >= 2")
     if not (0 < ds_min <= ds <= ds_max) or not all(math.isfinite(v) for v in (ds, ds_min, ds_max)):
-        raise ContinuationError(f"ds = {ds!r}, ds_min = {ds_min!r}, ds_max = {ds_max!r}: need 0 < ds_min <= ds <= ds_max")
+        raise ContinuationError(f"ds = {ds!r}, ds_min = {ds_min!r}, ds_max = {ds_max!r}: "
+                                "need 0 < ds_min <= ds <= ds_max")
+    if isinstance(seeds, str):
+        if seeds != "auto":
+            raise ContinuationError(f"seeds = {seeds!r} is not allowed: 'auto', None or a list of speeds")
+        seed_us: list[float] = list(np.linspace(lo + 0.05 * (hi - lo), hi - 0.05 * (hi - lo), 9))
+    else:
+        seed_us = [float(s) for s in (seeds or [])]
+    for s in seed_us:
+        if not math.isfinite(s) or not lo <= s <= hi:
+            raise ContinuationError(f"seed speed {s!r} is outside u_range [{lo:g}, {hi:g}] m/s")
     sysm = sws_system(cfg, nes, 0.5 * (lo + hi))
     say = progress or (lambda s: None)
     hopf = [h.speed for h in hopf_points(cfg, "sws_nes" if nes else "sws", 0.5, 80.0)]
@@ -713,7 +741,7 @@ def continue_cycles(cfg: Config, nes: bool, u_range: Sequence[float] = (5.0, 45.
                 continue
             if any(any(abs(s.u - uh) < 1e-3 for s in b.special if s.type == "hopf") for b in branches):
                 continue  # reached already from the other end
-            Y0, t0 = _hopf_start(sysm, uh, 1e-3)
+            Y0, t0 = _hopf_start(sysm, uh, 5e-4)
             c = _Cont(sysm)
             Y0 = Y0 + ds * t0  # step off the equilibrium
             say(f"branch from Hopf u = {uh:.4f} m/s")
@@ -732,15 +760,6 @@ def continue_cycles(cfg: Config, nes: bool, u_range: Sequence[float] = (5.0, 45.
                 near = min(l1, key=lambda h: abs(h - sp.u)) if l1 else None
                 if near is not None and abs(near - sp.u) < 1e-6:
                     sp.info.update(l1[near])
-    if isinstance(seeds, str):
-        if seeds != "auto":
-            raise ContinuationError(f"seeds = {seeds!r} is not allowed: 'auto', None or a list of speeds")
-        seed_us: list[float] = list(np.linspace(lo + 0.05 * (hi - lo), hi - 0.05 * (hi - lo), 9))
-    else:
-        seed_us = [float(s) for s in (seeds or [])]
-    for s in seed_us:
-        if not math.isfinite(s) or not lo <= s <= hi:
-            raise ContinuationError(f"seed speed {s!r} is outside u_range [{lo:g}, {hi:g}] m/s")
     if seed_us:
         say(f"brute-force seeds: {len(seed_us)} speeds x {len(seed_theta0)} theta0")
         atts = brute_force_attractors(cfg, nes, seed_us, seed_theta0)
@@ -803,15 +822,38 @@ def isola_range(cfg: Config, u_probe: Sequence[float] = (18.0, 20.0, 22.0), u_ra
     (NaN, NaN) when no seed lands on a closed branch with folds."""
     brs = continue_cycles(cfg, nes, u_range, seeds=list(u_probe), seed_theta0=theta0, from_hopf=False, **kw)
     best: tuple[float, float] = (float("nan"), float("nan"))
-    for b in brs:
-        f = [s.u for s in b.folds()]
-        if b.ends[0] == "hopf" or b.ends[1] == "hopf" or not f:
-            continue
-        if b.closed or (len(f) >= 2):
-            lo_hi = (float(min(f)), float(max(f)))
-            if math.isnan(best[0]) or lo_hi[1] - lo_hi[0] > best[1] - best[0]:
-                best = lo_hi
+    for b in closed_branches(brs):
+        lo_hi = branch_extremes(b)
+        if math.isnan(best[0]) or lo_hi[1] - lo_hi[0] > best[1] - best[0]:
+            best = lo_hi
     return best
+
+
+def closed_branches(branches: Sequence[Branch]) -> list[Branch]:
+    """The branches that are closed loops (isolas: not connected to a Hopf point)."""
+    return [b for b in branches if b.closed and "hopf" not in b.ends]
+
+
+def branch_extremes(b: Branch) -> tuple[float, float]:
+    """(u_min, u_max) of a branch: the located folds at its ends where they are the extremes,
+    else the vertex of the parabola through the three points around the extreme."""
+    out = []
+    for pick in (np.argmin, np.argmax):
+        i = int(pick(b.u))
+        ue = float(b.u[i])
+        f = [s.u for s in b.folds() if abs(s.u - ue) < 0.05]
+        if f:
+            ue = float(min(f)) if pick is np.argmin else float(max(f))
+        elif 0 < i < len(b) - 1 or b.closed:
+            j = [(i - 1) % len(b), i, (i + 1) % len(b)]
+            s = np.array([-1.0, 0.0, 1.0])
+            cf = np.polyfit(s, b.u[j], 2)
+            if cf[0] != 0:
+                sv = -cf[1] / (2 * cf[0])
+                if abs(sv) <= 1:
+                    ue = float(np.polyval(cf, sv))
+        out.append(ue)
+    return out[0], out[1]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -833,7 +875,9 @@ def branches_table(branches: Sequence[Branch]) -> Table:
                  {"u": "m/s", "period": "s", "amp_steer_angle": "rad", "amp_nes_stroke": "m"})
 
 
-def write_outputs(branches: Sequence[Branch], out: str | Path, stem: str, extra: dict[str, Any] | None = None) -> dict[str, Path]:
+def write_outputs(branches: Sequence[Branch], out: str | Path, stem: str,
+                  extra: dict[str, Any] | None = None) -> dict[str, Path]:
+    """``STEM.json`` (branches with special points) and ``STEM.csv`` (every branch point)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     j = write_json(out / f"{stem}.json", {"branches": [b.to_dict() for b in branches], **(extra or {})})
