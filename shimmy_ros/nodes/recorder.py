@@ -54,8 +54,10 @@ from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 
 from shimmy_ros.core.errors import ConfigError
 from shimmy_ros.core.params import ParamSpec
+from shimmy_ros.nodes import convert
 from shimmy_ros.nodes.lifecycle import EXIT_FAILURE, StopFlag, run_node
 from shimmy_ros.nodes.parameters import NodeParameters, ParameterNode, node_spec, parameter_table
+from shimmy_ros.nodes.qos import qos_text
 from shimmy_ros.recording.errors import RecordingError
 from shimmy_ros.recording.msgdefs import MessageDefinitions, split_type_name
 from shimmy_ros.recording.writer import DEFAULT_CHUNK_INTERVAL, DEFAULT_CHUNK_SIZE, BagWriter, QosProfile
@@ -398,9 +400,8 @@ class Recorder(ParameterNode):
         st.subscribed, st.qos = True, qos
         st.gids = {bytes(i.endpoint_gid) for i in infos}
         self.get_logger().info(
-            f"recording {st.name} [{type_name}] ({qos.reliability.name.lower()}, "
-            f"{qos.durability.name.lower()}, "
-            f"depth {qos.depth}; {len(infos)} publisher{'s' if len(infos) != 1 else ''})"
+            f"recording {st.name} [{type_name}] ({qos_text(qos)}; "
+            f"{len(infos)} publisher{'s' if len(infos) != 1 else ''})"
         )
 
     def _check_publishers(self, st: TopicState, infos: list[TopicEndpointInfo]) -> None:
@@ -474,7 +475,7 @@ class Recorder(ParameterNode):
 
     def _publish_diagnostics(self) -> None:
         arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
+        convert.diagnostics_stamp(arr)  # wall time, like every node (docs/nodes.md)
         arr.status = [self.status()]
         try:
             self._diag_pub.publish(arr)
