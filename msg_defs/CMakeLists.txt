@@ -10,6 +10,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/BodyState.msg"
   "msg/NesStates.msg"
   "msg/ShimmyEstimate.msg"
+  "msg/StepAck.msg"
   "msg/SteeringCommand.msg"
   "msg/WheelStates.msg"
   "srv/Kick.srv"

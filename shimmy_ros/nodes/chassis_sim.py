@@ -55,7 +55,7 @@ from shimmy_ros.core.params import SCHEMA, SPEC, WHEELS, Config, ParamSpec, defa
 from shimmy_ros.core.steering import CommandGate
 from shimmy_ros.core.validity import POLICIES, Validity, ValidityChecker, ValidityMonitor, ValidityReport
 from shimmy_ros.core.vehicle import VehicleSim
-from shimmy_ros.nodes import convert
+from shimmy_ros.nodes import convert, lockstep
 from shimmy_ros.nodes.lifecycle import StopFlag, run_node, spin_ready
 from shimmy_ros.nodes.parameters import (
     NodeParameters,
@@ -68,6 +68,7 @@ from shimmy_ros.nodes.qos import qos_text
 
 NODE_NAME = "chassis_sim"
 MODES = ("realtime", "fast")
+SYNC_MODES = ("lockstep", "free")
 # Rates the loop can run: at 1 Hz and the smallest simulation.dt (1e-5 s) one period is 1e5 steps
 # (≈ 0.1 s of computation, so a parameter change or a signal is served within that); above
 # 1/simulation.dt a period would be shorter than one step (refused by build()).
@@ -82,13 +83,17 @@ NODE_SPECS: tuple[ParamSpec, ...] = (
     node_spec("clock_rate", 200.0, "Hz", "rate (simulation time) of /clock, at most 1/simulation.dt; rounded to a "
               "whole number of integration steps", MIN_RATE, MAX_RATE),
     node_spec("max_real_time_factor", 0.0, "", "fast mode: cap on simulated/wall time (0: no cap)", 0.0, 1e6),
+    node_spec("sync", "lockstep", "", "fast mode: 'lockstep': advance a period only when every follower "
+              "(a node publishing shimmy_msgs/StepAck on ~/step_ack) has acknowledged the previous one and "
+              "the controller's command for it has arrived; 'free': free-running", kind="choice",
+              choices=SYNC_MODES, runtime=False),
     node_spec("command_timeout", 0.5, "s", "a steering command older than this (simulation time since "
               "reception) is stale: the reference ramps to 0", 0.0, 1e4, lo_open=True),
     node_spec("steer_limit", 0.35, "rad", "steering commands with an absolute reference above this are refused",
               0.0, 1.0, lo_open=True),
     node_spec("stale_ramp_rate", 0.2, "rad/s", "rate at which a stale reference ramps to 0", 0.0, 100.0,
               lo_open=True),
-    node_spec("diagnostics_period", 1.0, "s", "wall-clock period of /diagnostics", 0.0, 60.0, lo_open=True),
+    node_spec("diagnostics_period", 1.0, "s", "wall-clock period of /diagnostics", 0.01, 60.0),
     node_spec("duration", 0.0, "s", "stop after this much simulation time (0: run until stopped)", 0.0, 1e7,
               runtime=False),
     node_spec("wait_for_subscribers", 0, "", "before the first step, wait until this many nodes subscribe to the "
@@ -118,6 +123,12 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPo
 # Commands: a deeper reader queue, so that a stall of the loop loses none (each is validated).
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
+# Lock-step fast mode: keep-last (deep) instead of keep-all. The followers' acks bound how far any
+# of them lags (a few grants), so nothing they have not received is overwritten; and a reader whose
+# process died (it stays matched until its DDS lease ends, 20 s) cannot fill a keep-all history,
+# which makes publish() fail after 5000 samples.
+LOCKSTEP_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.VOLATILE)
 # /clock: reliable publisher (matches rclpy's best-effort clock subscription and reliable recorders).
 CLOCK_QOS = STATE_QOS
 # /tf: what tf2's TransformBroadcaster uses (reliable, keep-last 100, volatile).
@@ -145,6 +156,7 @@ class SimSettings:
     """Node-level settings (everything that is not a model key)."""
 
     mode: str
+    sync: str
     publish_rate: float
     clock_rate: float
     max_real_time_factor: float
@@ -195,18 +207,25 @@ class ChassisSim(ParameterNode):
         # executor wait set (the dominant cost of a spin in fast mode). Their QoS (reliable,
         # volatile, keep-last) is compatible with every subscriber QoS except transient-local.
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
-        self.pub_wheels = self.create_publisher(WheelStates, "/chassis/wheel_states", STATE_QOS,
+        state_qos = LOCKSTEP_STATE_QOS if st.mode == "fast" and st.sync == "lockstep" else STATE_QOS
+        self.pub_wheels = self.create_publisher(WheelStates, "/chassis/wheel_states", state_qos,
                                                 event_callbacks=quiet)
-        self.pub_nes = self.create_publisher(NesStates, "/chassis/nes_states", STATE_QOS, event_callbacks=quiet)
-        self.pub_body = self.create_publisher(BodyState, "/chassis/body_state", STATE_QOS, event_callbacks=quiet)
-        self.pub_pose = self.create_publisher(PoseStamped, "/chassis/pose", STATE_QOS, event_callbacks=quiet)
-        self.pub_twist = self.create_publisher(TwistStamped, "/chassis/twist", STATE_QOS, event_callbacks=quiet)
-        self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS, event_callbacks=quiet)
+        self.pub_nes = self.create_publisher(NesStates, "/chassis/nes_states", state_qos, event_callbacks=quiet)
+        self.pub_body = self.create_publisher(BodyState, "/chassis/body_state", state_qos, event_callbacks=quiet)
+        self.pub_pose = self.create_publisher(PoseStamped, "/chassis/pose", state_qos, event_callbacks=quiet)
+        self.pub_twist = self.create_publisher(TwistStamped, "/chassis/twist", state_qos, event_callbacks=quiet)
+        self.pub_clock = self.create_publisher(Clock, "/clock", state_qos, event_callbacks=quiet)
         self.pub_tf = self.create_publisher(TFMessage, "/tf", TF_QOS, event_callbacks=quiet)
         self._state_pubs = (self.pub_wheels, self.pub_nes, self.pub_body, self.pub_pose, self.pub_twist)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
         self._cmd_sub = self.create_subscription(SteeringCommand, "/steering/command", self._on_command,
                                                  COMMAND_QOS)
+        # lock-step: the followers' acks (one subscription per ~/step_ack topic), see nodes/lockstep.py
+        self.hub = lockstep.AckHub(self, self._log_lockstep)
+        self._lockstep = st.mode == "fast" and st.sync == "lockstep"
+        self.lockstep_waits = 0
+        self.lockstep_wait_s = 0.0  # wall time spent waiting for followers
+        self.lockstep_held_by: dict[str, int] = {}  # follower -> wait passes it held
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(Kick, "~/kick", self._on_kick)
 
@@ -303,6 +322,7 @@ class ChassisSim(ParameterNode):
 
     # -- subscriptions and services -----------------------------------------------------------
     def _on_command(self, msg: SteeringCommand) -> None:
+        self.hub.barrier.command(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
         refusal = self.gate.offer(self.sim_time, msg.steer_reference)
         if refusal is not None:
             self._period_refused += 1
@@ -469,6 +489,8 @@ class ChassisSim(ParameterNode):
                                   "publish_rate": 1.0 / (st.steps_per_publish * self.cfg.simulation.dt),
                                   "clock_rate": 1.0 / (st.steps_per_clock * self.cfg.simulation.dt),
                                   "overruns": self.overruns, "resyncs": self.resyncs}
+        if st.mode == "fast":
+            timing.update(self.lockstep_status())
         timing_level, timing_msg = "OK", f"real-time factor {rtf:.3g}"
         if st.mode == "realtime":
             mean, p99, n = self.jitter()
@@ -552,6 +574,7 @@ class ChassisSim(ParameterNode):
 
     def run(self, executor: Executor, stop: StopFlag) -> int:
         self.wait_for_subscribers(executor, stop)
+        self.wait_for_followers(executor, stop)
         self._publish()  # the initial state at t = 0
         loop = self._run_fast if self.st.mode == "fast" else self._run_realtime
         wall0, sim0 = time.monotonic(), self.sim_time
@@ -561,22 +584,123 @@ class ChassisSim(ParameterNode):
         self.get_logger().info(
             f"{'duration reached' if self.done else 'stopping'}: t = {self.sim_time:.4f} s after {self.cycles} "
             f"cycles in {wall:.3f} s wall (real-time factor {rtf:.4g}), {self.overruns} overruns, "
-            f"{self.recoveries} recoveries, {self.gate.refused} refused commands")
+            f"{self.recoveries} recoveries, {self.gate.refused} refused commands"
+            + (f"; lock-step: {self.lockstep_waits} waits, {self.lockstep_wait_s:.3f} s, held by "
+               f"{self.lockstep_status()['lockstep_held_by'] or 'none'}" if self._lockstep else ""))
         self.publish_diagnostics(time.monotonic())
-        self.flush()
+        self.flush(executor=executor)
         return 0
 
-    def flush(self, timeout: float = 30.0) -> bool:
+    def flush(self, timeout: float = 30.0, executor: Executor | None = None) -> bool:
         """Wait until every reliable subscriber acknowledged what was published (so that the last
-        messages are not lost when the node goes away); False after ``timeout`` s."""
-        deadline = time.monotonic() + timeout
-        ok = True
-        for pub in (*self._state_pubs, self.pub_clock, self.pub_diag):
-            left = max(deadline - time.monotonic(), 0.0)
-            ok = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
-        if not ok:
-            self.get_logger().warning(f"not every subscriber acknowledged the last messages within {timeout:g} s")
-        return ok
+        messages are not lost when the node goes away); False after ``timeout`` s.
+
+        A reader in a process that died (SIGKILL) never acknowledges, and DDS keeps it matched
+        until the participant's lease ends (20 s with Fast DDS). The wait is therefore bounded by
+        the followers still alive: in slices of 0.1 s, serving liveliness events in between, and
+        once a follower is known dead (lost liveliness) at most ``lockstep.DEAD_FLUSH`` s more."""
+        start = time.monotonic()
+        deadline = start + timeout
+        pending = [*self._state_pubs, self.pub_clock, self.pub_diag]
+        while pending:
+            now = time.monotonic()
+            if self.hub.dead_since is not None:
+                deadline = min(deadline, max(self.hub.dead_since, start) + lockstep.DEAD_FLUSH)
+            if now >= deadline:
+                break
+            slice_ns = int(min(0.1, deadline - now) * 1e9)
+            pending = [p for p in pending if not p.wait_for_all_acked(Duration(nanoseconds=slice_ns))]
+            if executor is not None and pending:
+                spin_ready(executor)  # liveliness events of the followers
+        if pending:
+            dead = ", ".join(f.label for f in self.hub.barrier.dead())
+            why = (f"follower(s) {dead} died: not waiting for their acknowledgements" if dead
+                   else f"not every subscriber acknowledged the last messages within {timeout:g} s")
+            self.get_logger().warning(f"end of run: {why} ({len(pending)} topics unacknowledged after "
+                                      f"{time.monotonic() - start:.2f} s)")
+        return not pending
+
+    # -- lock-step ------------------------------------------------------------------------------
+    def _log_lockstep(self, level: str, text: str) -> None:
+        log = self.get_logger()
+        if level == "warn":
+            log.warning(text)
+        else:
+            log.info(text)
+
+    def wait_for_followers(self, executor: Executor, stop: StopFlag) -> None:
+        """Lock-step: find the followers' ack topics and wait until our subscriptions match their
+        publishers (held for WAIT_SETTLE, at most wait_timeout); those are waited for from t = 0."""
+        self.hub.discover()
+        if not self._lockstep:
+            return
+        deadline = time.monotonic() + self.st.wait_timeout
+        since: float | None = None
+        while not stop and rclpy.ok() and time.monotonic() < deadline:
+            self.hub.discover()
+            now = time.monotonic()
+            if self.hub.matched():
+                since = now if since is None else since
+                if now - since >= (WAIT_SETTLE if self.hub.subs else 0.0):
+                    break
+            else:
+                since = None
+            executor.spin_once(timeout_sec=0.05)
+        for key in self.hub.publishing():
+            self.hub.barrier.expect(key)
+        names = ", ".join(sorted(self.hub.publishing())) or "none (free-running until one acknowledges)"
+        self.get_logger().info(f"lock-step followers: {names}")
+
+    def lockstep_status(self) -> dict[str, Any]:
+        b = self.hub.barrier
+        return {"sync": self.st.sync if self._lockstep else "free",
+                "lockstep_followers": " ".join(sorted(f.label for f in b.live())) or "none",
+                "lockstep_waits": self.lockstep_waits, "lockstep_wait_s": self.lockstep_wait_s,
+                "lockstep_held_by": " ".join(f"{k}:{v}" for k, v in sorted(self.lockstep_held_by.items())),
+                "lockstep_dropped": b.dropped}
+
+    def _hold(self, executor: Executor, stop: StopFlag) -> None:
+        """Lock-step: return when no live follower holds the period that starts now (acks and
+        commands are taken straight from their subscriptions; services, parameters and
+        liveliness events are served every FAST_SPIN_PERIOD while waiting)."""
+        hub, barrier = self.hub, self.hub.barrier
+        t_ns = lockstep.to_ns(self.sim_time)
+        hub.take()
+        if not barrier.waiting_for(t_ns):
+            return
+        self.lockstep_waits += 1
+        subs = [*hub.subs.values(), self._cmd_sub]
+        first = t_ns == 0
+        start = time.monotonic()
+        next_spin = next_poll = start
+        while not stop and rclpy.ok():
+            lockstep.take_and_dispatch(self._cmd_sub)
+            hub.take()
+            waiting = barrier.waiting_for(t_ns)
+            if not waiting:
+                self.lockstep_wait_s += time.monotonic() - start
+                return
+            for f in waiting:
+                self.lockstep_held_by[f.label] = self.lockstep_held_by.get(f.label, 0) + 1
+            now = time.monotonic()
+            if now >= next_spin:
+                spin_ready(executor)
+                next_spin = now + FAST_SPIN_PERIOD
+            if now >= next_poll:  # new ack topics (a follower started later joins with its first ack)
+                if hub.discover():
+                    subs = [*hub.subs.values(), self._cmd_sub]
+                next_poll = now + 0.5
+            if now >= self._next_diag:
+                self.publish_diagnostics(now)
+            if first and now - start > self.st.wait_timeout:
+                for f in waiting:
+                    if barrier.give_up(f.key):
+                        self.get_logger().warning(f"lock-step: follower {f.label} has not acknowledged the "
+                                                  f"initial state within {self.st.wait_timeout:g} s: "
+                                                  "starting without it (it joins with its first ack)")
+                first = False
+                continue
+            lockstep.wait_any(subs, self.context, min(FAST_SPIN_PERIOD, max(next_spin - now, 1e-4)))
 
     def _run_fast(self, executor: Executor, stop: StopFlag) -> None:
         next_spin = 0.0
@@ -585,6 +709,10 @@ class ChassisSim(ParameterNode):
             if self._reschedule:
                 wall0, sim0 = time.monotonic(), self.sim_time
                 self._reschedule = False
+            if self._lockstep:
+                self._hold(executor, stop)
+                if stop:
+                    break
             self.cycle()
             now = time.monotonic()
             cap = self.st.max_real_time_factor

@@ -54,7 +54,7 @@ from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 
 from shimmy_ros.core.errors import ConfigError
 from shimmy_ros.core.params import ParamSpec
-from shimmy_ros.nodes import convert
+from shimmy_ros.nodes import convert, lockstep
 from shimmy_ros.nodes.lifecycle import EXIT_FAILURE, StopFlag, run_node
 from shimmy_ros.nodes.parameters import NodeParameters, ParameterNode, node_spec, parameter_table
 from shimmy_ros.nodes.qos import qos_text
@@ -223,7 +223,7 @@ class _TopicCallback:
     and other topics served.
     """
 
-    __slots__ = ("node", "st", "write", "now", "sub", "drain")
+    __slots__ = ("node", "st", "write", "now", "sub", "drain", "ack")
 
     def __init__(self, node: Recorder, st: TopicState, drain: int):
         self.node, self.st = node, st
@@ -231,6 +231,7 @@ class _TopicCallback:
         self.now = node.get_clock().now
         self.sub: Any = None  # set once the subscription exists
         self.drain = drain
+        self.ack: Any = None  # lock-step ack after each written message (nodes/lockstep.py)
 
     def __call__(self, data: bytes, info: MessageInfo) -> None:
         self._one(data, info)
@@ -256,6 +257,8 @@ class _TopicCallback:
             self.node.report(st, "write", f"write failed, recording stopped: {err}", 2)
             return
         st.written += 1
+        if self.ack is not None:
+            self.ack(data)
 
 
 class Recorder(ParameterNode):
@@ -394,6 +397,7 @@ class Recorder(ParameterNode):
             incompatible_type=functools.partial(self._on_incompatible_type, st),
         )
         callback = _TopicCallback(self, st, self.config.drain_batch)
+        callback.ack = lockstep.recorder_ack(self, st.name)  # a lock-step follower of chassis_sim
         self._subs[st.name] = callback.sub = self.create_subscription(
             msg_type, st.name, callback, qos, raw=True, event_callbacks=events
         )

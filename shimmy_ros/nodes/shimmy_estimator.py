@@ -29,7 +29,7 @@ from shimmy_msgs.msg import ShimmyEstimate, WheelStates
 
 from shimmy_ros.core.params import WHEELS, ParamSpec
 from shimmy_ros.core.signals import ALARM_SHIMMY, ALARM_WARN, FREQUENCY_MAX, FREQUENCY_MIN, ShimmyEstimator
-from shimmy_ros.nodes import convert
+from shimmy_ros.nodes import convert, lockstep
 from shimmy_ros.nodes.lifecycle import run_node
 from shimmy_ros.nodes.parameters import (
     NodeParameters,
@@ -51,7 +51,7 @@ ALARM_NAMES = ("OK", "WARN", "SHIMMY")
 
 NODE_SPECS: tuple[ParamSpec, ...] = (
     node_spec("publish_rate", 10.0, "Hz", "rate of /shimmy/estimate in the time base of the wheel-state "
-              "stamps (simulation time)", 0.0, 1000.0, lo_open=True),
+              "stamps (simulation time)", 0.01, 1000.0),
     node_spec("window", 2.0, "s", "length of the sliding window", 0.0, 60.0, lo_open=True),
     node_spec("warn_amplitude", 0.005, "rad", "amplitude that raises the WARN alarm", 0.0, 1.0, lo_open=True),
     node_spec("shimmy_amplitude", 0.02, "rad", "amplitude that raises the SHIMMY alarm", 0.0, 1.0,
@@ -67,7 +67,7 @@ NODE_SPECS: tuple[ParamSpec, ...] = (
               "rate is used)", 0.0, 1000.0, lo_open=True),
     node_spec("alarm_dwell", 1.0, "s", "an alarm is lowered only after its amplitude stayed below the release "
               "level this long (data time); raising is immediate", 0.0, 60.0),
-    node_spec("diagnostics_period", 1.0, "s", "wall-clock period of /diagnostics", 0.0, 60.0, lo_open=True),
+    node_spec("diagnostics_period", 1.0, "s", "wall-clock period of /diagnostics", 0.01, 60.0),
     node_spec("body_frame", "base_link", "", "frame_id of /shimmy/estimate", kind="str", runtime=False),
 )
 
@@ -99,6 +99,8 @@ class ShimmyEstimatorNode(ParameterNode):
         self.v: dict[str, Any] = self.params.declare()
         self.est = make_estimator(self.v)
         self.pub = self.create_publisher(ShimmyEstimate, "/shimmy/estimate", QOS)
+        # lock-step fast mode: ~/step_ack after each estimate, granting up to the next one
+        self.step_ack = lockstep.FollowerAck(self)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS)
         self.create_subscription(WheelStates, "/chassis/wheel_states", self._on_wheels, INPUT_QOS)
         self._diag_timer = self.create_timer(self.v["diagnostics_period"], self._diagnostics,
@@ -153,10 +155,12 @@ class ShimmyEstimatorNode(ParameterNode):
         self._t_last = t
         self.est.add(t, msg.steer_angle)
         self.received += 1
-        if t >= self._next_pub:
+        published = t >= self._next_pub
+        if published:
             self._publish(t)
             rate = self.v["publish_rate"]
             self._next_pub = (math.floor(t * rate + 1e-9) + 1) / rate
+        self.step_ack.handled_stamp(msg.header.stamp, self._next_pub, output=published)
 
     def _publish(self, t: float) -> None:
         c0 = time.perf_counter()

@@ -31,7 +31,7 @@ from shimmy_msgs.msg import BodyState, ShimmyEstimate, SteeringCommand
 
 from shimmy_ros.core.params import ParamSpec, default_config
 from shimmy_ros.core.steering import MODES, SteeringController, SteeringLawParams, SteeringOutput
-from shimmy_ros.nodes import convert
+from shimmy_ros.nodes import convert, lockstep
 from shimmy_ros.nodes.lifecycle import run_node
 from shimmy_ros.nodes.parameters import (
     NodeParameters,
@@ -67,8 +67,8 @@ LAW_FIELDS = {
 }
 
 NODE_SPECS: tuple[ParamSpec, ...] = (
-    node_spec("rate", 50.0, "Hz", "command rate in the body-state time base (simulation time)", 0.0, 1000.0,
-              lo_open=True, runtime=False),
+    node_spec("rate", 50.0, "Hz", "command rate in the body-state time base (simulation time)", 0.1, 1000.0,
+              runtime=False),
     node_spec("mode", _D.mode, "", "'yaw_rate': follow /cmd_vel angular.z; 'lane_keeping': hold Y = 0",
               kind="choice", choices=MODES),
     node_spec("geometry.l_f", _V.l_f, "m", "CG to front axle (must match the chassis' vehicle.l_f)", 0.0, 10.0,
@@ -113,7 +113,7 @@ NODE_SPECS: tuple[ParamSpec, ...] = (
               0.0, 1e4, lo_open=True),
     node_spec("estimate_timeout", 1.0, "s", "a /shimmy/estimate older than this is ignored", 0.0, 1e4,
               lo_open=True),
-    node_spec("diagnostics_period", 1.0, "s", "wall-clock period of /diagnostics", 0.0, 60.0, lo_open=True),
+    node_spec("diagnostics_period", 1.0, "s", "wall-clock period of /diagnostics", 0.01, 60.0),
     node_spec("body_frame", "base_link", "", "frame_id of /steering/command (the references are body-frame "
               "steer angles)", kind="str", runtime=False),
 )
@@ -140,6 +140,8 @@ class SteerByWire(ParameterNode):
         self.v: dict[str, Any] = self.params.declare()
         self.ctl = SteeringController(self.v["law"], rate=self.v["rate"])
         self.pub = self.create_publisher(SteeringCommand, "/steering/command", QOS)
+        # lock-step fast mode: ~/step_ack after each command, granting up to the next control instant
+        self.step_ack = lockstep.FollowerAck(self)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS)
         self.create_subscription(BodyState, "/chassis/body_state", self._on_body, INPUT_QOS)
         self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, QOS)
@@ -212,6 +214,7 @@ class SteerByWire(ParameterNode):
             self._t_cmd = self._t_est = -math.inf
         self._t_body = b.t
         if b.t < self._next:
+            self.step_ack.handled_stamp(msg.header.stamp, self._next)
             return
         rate = self.v["rate"]
         self._next = (math.floor(b.t * rate + 1e-9) + 1) / rate
@@ -225,6 +228,7 @@ class SteerByWire(ParameterNode):
             frequency=tuple(est.frequency) if est is not None else zeros)
         self.pub.publish(convert.steering_command(b.t, out.reference, self.v["body_frame"]))
         self.published += 1
+        self.step_ack.handled_stamp(msg.header.stamp, self._next, commanded=True)
         if out.friction_limited:
             if not (self.last_output is not None and self.last_output.friction_limited):
                 self.get_logger().warning(
