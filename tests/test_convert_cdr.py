@@ -56,3 +56,33 @@ def test_heading_is_wrapped() -> None:
         assert -np.pi < b.heading <= np.pi
         assert b.heading_unwrapped == psi
         assert np.isclose(np.cos(b.heading), np.cos(psi)) and np.isclose(np.sin(b.heading), np.sin(psi))
+
+
+def test_help_texts_state_the_qos_the_nodes_use() -> None:
+    """The QoS words in --help come from the profile objects: keep-all state topics say so."""
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from shimmy_ros.nodes import chassis_sim, shimmy_estimator, steer_by_wire
+    from shimmy_ros.nodes.qos import qos_text
+
+    assert qos_text(chassis_sim.STATE_QOS) == "reliable, keep-all, volatile"
+    assert qos_text(QoSProfile(depth=7, reliability=ReliabilityPolicy.BEST_EFFORT)) == \
+        "best-effort, keep-last 7, volatile"
+    assert chassis_sim.STATE_QOS.history == HistoryPolicy.KEEP_ALL
+    text = chassis_sim.topics_text()
+    for line in text.splitlines():
+        if line.strip().startswith(("/chassis/", "/clock")):
+            assert "keep-all" in line and "keep-last" not in line, line
+    assert "/tf  (tf2_msgs/msg/TFMessage, reliable, keep-last 100, volatile" in text
+    assert "keep-last 1000" in shimmy_estimator.build_parser().format_help()
+    assert "keep-last 200" in steer_by_wire.build_parser().format_help()
+
+
+def test_recorder_finds_the_tf_schema() -> None:
+    """/tf can be recorded to MCAP: the definition of tf2_msgs/TFMessage (system or vendored) and
+    its dependencies are found on AMENT_PREFIX_PATH."""
+    from shimmy_ros.recording.msgdefs import build_schema
+
+    schema = build_schema("tf2_msgs/msg/TFMessage")
+    assert schema.startswith("geometry_msgs/TransformStamped[] transforms")
+    assert "MSG: geometry_msgs/TransformStamped" in schema and "MSG: geometry_msgs/Quaternion" in schema
