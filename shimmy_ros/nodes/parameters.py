@@ -330,3 +330,12 @@ def parameter_table(specs: Iterable[ParamSpec]) -> str:
 def overrides_from_args(pairs: Mapping[str, Any]) -> list[Parameter[Any]]:
     """Command-line convenience options -> rclpy parameter overrides (None values skipped)."""
     return [Parameter(k, value=v) for k, v in pairs.items() if v is not None]
+
+
+def parameter_markdown(specs: Iterable[ParamSpec]) -> str:
+    """Markdown table of node parameters (docs/nodes.md; tests/test_parameters_docs.py keeps it in sync)."""
+    rows = ["| parameter | default | allowed | runtime | meaning |", "|---|---|---|---|---|"]
+    for s in specs:
+        rows.append(f"| `{s.key}` | `{_show(s.default)}` | {s.range_text()} | {'yes' if s.runtime else 'no'} | "
+                    f"{s.description.replace('|', chr(92) + '|')} |")
+    return "\n".join(rows) + "\n"
