@@ -256,8 +256,8 @@ class NodeParameters:
             raise ConfigError(f"{p.name}: cannot be unset: allowed {spec.range_text()}")
         value = check_value(spec, p.value)
         if not spec.runtime:
-            raise ConfigError(f"{p.name} = {show_value(from_ros(spec, p.value))} refused: read-only (set at start-up only; "
-                              f"allowed {spec.range_text()})")
+            raise ConfigError(f"{p.name} = {show_value(from_ros(spec, p.value))} refused: read-only "
+                              f"(set at start-up only; allowed {spec.range_text()})")
         return value
 
     def screen(self, params: Sequence[Parameter[Any]]) -> tuple[list[Parameter[Any]], SetParametersResult | None]:
