@@ -234,3 +234,54 @@ def test_estimator_node_on_a_non_oscillating_signal(ctx: Context) -> None:
     st = diag[0].status[0]
     assert st.level == DiagnosticStatus.OK and diag[0].header.stamp.sec > 1.6e9
     assert float(convert.diagnostic_values(st)["sim_time"]) == pytest.approx(7.995)
+
+
+def test_reproduction_through_the_node_processes(start_ros_python: Any, ctx: Context) -> None:
+    """The issue's reproduction over DDS: chassis_sim (real time, 20 m/s, 8 s of simulation) and
+    steer_by_wire as their own processes, /cmd_vel angular.z = 0.5 from this process for the first
+    5 s of body-state time, then 0. Checked on what arrived: every body state is valid (no slide),
+    steer_by_wire reports the friction limit, chassis_sim's validity diagnostics stay OK."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    sbw = start_ros_python(["-m", "shimmy_ros.nodes.steer_by_wire", "--ros-args", "-p", "diagnostics_period:=0.5"],
+                           name="steer_by_wire")
+    sim = start_ros_python(["-m", "shimmy_ros.nodes.chassis_sim", "--duration", "8", "--ros-args",
+                            "-p", "wait_for_subscribers:=2", "-p", "wait_timeout:=60.0"], name="chassis_sim",
+                           stop_timeout=40.0)
+    node = rclpy.create_node("validity_probe", context=ctx)
+    keep_all = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+    bodies: list[Any] = []
+    diags: list[DiagnosticArray] = []
+    node.create_subscription(BodyState, "/chassis/body_state", bodies.append, keep_all)
+    node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, keep_all)
+    pub = node.create_publisher(Twist, "/cmd_vel", 10)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    import time
+
+    try:
+        deadline = time.monotonic() + 180.0  # a hang guard, not a timing check
+        while sim.poll() is None and time.monotonic() < deadline:
+            t_body = convert.stamp_to_seconds(bodies[-1].header.stamp) if bodies else 0.0
+            pub.publish(_cmd_vel(0.5 if t_body < 5.0 else 0.0))
+            end = time.monotonic() + 0.1
+            while time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.02)
+        assert sim.poll() == 0, sim.tail()
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end:  # the last diagnostics of steer_by_wire
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+    assert sbw.poll() is None, sbw.tail()
+    assert len(bodies) > 1200, len(bodies)  # 8 s at 200 Hz, less what was sent before discovery
+    assert max(b.status for b in bodies) < BodyState.STATUS_SLIDING
+    assert max(abs(math.atan2(b.v_y, b.v_x)) for b in bodies) < 0.1
+    turn = [b.yaw_rate for b in bodies if 3.0 < convert.stamp_to_seconds(b.header.stamp) < 5.0]
+    assert turn and 0.1 < float(np.mean(turn)) < 0.8 * 0.504 * 9.81 / 20.0 * 1.05
+    sbw_status = [s for a in diags for s in a.status if s.name == "steer_by_wire"]
+    assert sbw_status and max(int(convert.diagnostic_values(s)["friction_limited"]) for s in sbw_status) > 100
+    validity = [s for a in diags for s in a.status if s.name == "chassis_sim: validity"]
+    assert validity and all(s.level == DiagnosticStatus.OK for s in validity)
