@@ -173,3 +173,17 @@ def test_basin_section_is_point_symmetric_and_has_both_attractors() -> None:
     assert 0.0 < sec.low_fraction < 1.0
     assert not h[2, 2]  # θ0 = θ'0 = 0 is the low response (at rest)
     assert math.isfinite(sec.A_BOA_1d) and sec.A_BOA_1d > sec.A_s
+
+
+def test_nes_study_grid_on_the_engine_equals_the_plain_grid() -> None:
+    from shimmy_ros.analysis.nes_study import nes_grid
+    from shimmy_ros.analysis.steady_state import SteadyStateRule
+
+    rule = SteadyStateRule(t_end=4.0, t_step=4.0, window=2.0, t_extend=2.0, max_extend=0)
+    plain = nes_grid(CFG, W2, ZS, 20.0, (1e-3, 0.05), rule, progress=False)
+    tiled = nes_grid(CFG, W2, ZS, 20.0, (1e-3, 0.05), rule, progress=False,
+                     engine=SweepEngine(serial=True, progress=False))
+    np.testing.assert_array_equal(plain.amplitude, tiled.amplitude)
+    np.testing.assert_array_equal(plain.kind, tiled.kind)
+    with pytest.raises(SweepError, match="NES grid is empty"):
+        nes_grid(CFG, [], ZS, 20.0, (1e-3,), rule, progress=False)

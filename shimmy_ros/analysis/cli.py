@@ -118,6 +118,9 @@ def _nes_study_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--delta-k", default="0:3000:250", help="δk_s values [1/s²], LO:HI:STEP")
     p.add_argument("--delta-zeta", default="-5:5:1",
                    help="δζ_s values [1/s], LO:HI:STEP (negative start: write --delta-zeta=-5:5:1)")
+    from shimmy_ros.analysis.nes_optimise import add_engine_arguments
+
+    add_engine_arguments(p)  # --serial / --workers / --scheduler / --resume / --cache (Dask sweep engine)
 
 
 def _nes_study(a: argparse.Namespace) -> int:
@@ -128,7 +131,10 @@ def _nes_study(a: argparse.Namespace) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     th = _range(a.theta0)
-    g = nes_grid(cfg, _logrange(a.omega_s2), _range(a.zeta_s), a.speed, th, progress=show_progress(a))
+    from shimmy_ros.analysis.nes_optimise import engine_from_args
+
+    g = nes_grid(cfg, _logrange(a.omega_s2), _range(a.zeta_s), a.speed, th, progress=show_progress(a),
+                 engine=engine_from_args(a, out))
     r = robustness(cfg, _range(a.delta_k), _range(a.delta_zeta), a.speed, th[:1], progress=show_progress(a))
     files = [g.to_csv(out / "nes_grid.csv"), g.to_json(out / "nes_grid.json"),
              plots.plot_nes_grid(g, out / "nes_grid.png"), r.to_csv(out / "robustness.csv"),

@@ -147,20 +147,45 @@ class NesGrid:
 
 def nes_grid(cfg: Config, omega_s2: FloatSeq = DEFAULT_OMEGA_S2, zeta_s: FloatSeq = DEFAULT_ZETA_S,
              speed: float = 20.0, theta0s: FloatSeq = DEFAULT_STUDY_THETA0,
-             rule: SteadyStateRule | None = None, chunk: int = 64, progress: bool = True) -> NesGrid:
+             rule: SteadyStateRule | None = None, chunk: int = 64, progress: bool = True,
+             engine: Any = None) -> NesGrid:
     """ε (Eq. 23) over ω_s² × ζ_s (Eq. 20: K_NES = m_s ω_s², C_NES = m_s ζ_s) at ``speed``, one fresh
     run per grid point and θ0. The paper's optimum (Sect. 3.2.1): ω_s ≈ 2.4e4, ζ_s = 9, ε_min = 0.09;
-    Sect. 3.3: ω_s² ≈ 556e6 with ζ_s = 3.9 (basin) or 12.0 (isola)."""
+    Sect. 3.3: ω_s² ≈ 556e6 with ζ_s = 3.9 (basin) or 12.0 (isola).
+
+    ``engine`` (a :class:`shimmy_ros.analysis.sweep.SweepEngine`): one tile per ω_s² row on Dask or
+    serial, cached (same numbers as without an engine)."""
     rule = rule or SteadyStateRule()
     m_s = cfg.nes.m_s
     K = np.asarray(omega_s2, dtype=float) * m_s
     C = np.asarray(zeta_s, dtype=float) * m_s
-    cfgs = [cfg.replace(**{"nes.K_NES": float(k), "nes.C_NES": float(c)}) for k in K for c in C]
-    amp, kinds, conv, stroke = _runs(cfgs, speed, theta0s, rule, chunk, "NES grid", progress)
+    if K.size == 0 or C.size == 0:
+        from shimmy_ros.analysis.sweep import SweepError
+
+        raise SweepError(f"NES grid is empty: {K.size} omega_s2 x {C.size} zeta_s values; give at least one each")
+    if engine is None:
+        cfgs = [cfg.replace(**{"nes.K_NES": float(k), "nes.C_NES": float(c)}) for k in K for c in C]
+        amp, kinds, conv, stroke = _runs(cfgs, speed, theta0s, rule, chunk, "NES grid", progress)
+    else:
+        tiles = [{"cfg": cfg, "K_NES": float(k), "C_NES": C.tolist(), "speed": float(speed),
+                  "theta0s": [float(t) for t in theta0s], "rule": rule} for k in K]
+        res = engine.map("shimmy_ros.analysis.nes_study:grid_tile", tiles, desc="NES grid")
+        amp = np.concatenate([r["amp"] for r in res])
+        kinds = [k for r in res for k in r["kinds"]]
+        conv = np.concatenate([r["conv"] for r in res])
+        stroke = np.concatenate([r["stroke"] for r in res])
     shape = (K.size, C.size, len(theta0s))
     a_ref = reference_amplitude(cfg, speed, rule)
     return NesGrid(float(speed), K, C, m_s, np.asarray(theta0s, dtype=float), amp.reshape(shape),
                    np.array(kinds).reshape(shape), conv.reshape(shape), stroke.reshape(shape), a_ref)
+
+
+def grid_tile(cfg: Config, K_NES: float, C_NES: list[float], speed: float, theta0s: list[float],
+              rule: SteadyStateRule) -> dict[str, Any]:
+    """One ω_s² row of :func:`nes_grid` (a tile of the sweep engine)."""
+    cfgs = [cfg.replace(**{"nes.K_NES": float(K_NES), "nes.C_NES": float(c)}) for c in C_NES]
+    amp, kinds, conv, stroke = _runs(cfgs, speed, theta0s, rule, 10**9, "", False)
+    return {"amp": amp, "kinds": kinds, "conv": conv, "stroke": stroke}
 
 
 @dataclass
