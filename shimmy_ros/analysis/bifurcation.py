@@ -149,18 +149,28 @@ class BifurcationDiagram:
 
     def epsilon(self) -> Table:
         """ε (Eq. 23) per coexisting NES solution and speed: cluster amplitude with NES over the
-        largest steady amplitude without NES at the same speed (where that is > 0)."""
+        largest steady amplitude without NES at the same speed.
+
+        ε = 0 where the NES solution is the equilibrium and the wheel without NES oscillates. Where the
+        wheel without NES is at rest too, ε = 0/0 is undefined: NaN (``defined`` False); where only
+        the NES solution oscillates, ε = inf."""
         c = self.clusters
         rows = []
         for u in np.unique(c["speed"]) if len(c) else []:
-            ref = (c["variant"] == "no_nes") & (c["speed"] == u) & (c["kind"] != "equilibrium")
-            if not np.any(ref):
-                continue
-            a_ref = float(np.max(c["amplitude"][ref]))
+            at_u = (c["variant"] == "no_nes") & (c["speed"] == u)
+            if not np.any(at_u):
+                continue  # no converged run without NES at this speed: nothing to compare with
+            ref = at_u & (c["kind"] != "equilibrium")
+            a_ref = float(np.max(c["amplitude"][ref])) if np.any(ref) else 0.0
             for i in np.nonzero((c["variant"] == "nes") & (c["speed"] == u))[0]:
+                a = float(c["amplitude"][i]) if c["kind"][i] != "equilibrium" else 0.0
+                if a_ref > 0.0:
+                    eps = a / a_ref
+                else:
+                    eps = float("nan") if a == 0.0 else float("inf")
                 rows.append({"speed": float(u), "branch": int(c["branch"][i]), "kind": str(c["kind"][i]),
-                             "amplitude_nes": float(c["amplitude"][i]), "amplitude_no_nes": a_ref,
-                             "epsilon": float(c["amplitude"][i]) / a_ref, "n_runs": int(c["n_runs"][i])})
+                             "amplitude_nes": a, "amplitude_no_nes": a_ref, "epsilon": eps,
+                             "defined": bool(math.isfinite(eps)), "n_runs": int(c["n_runs"][i])})
         return Table.from_rows(rows, {"speed": "m/s", "amplitude_nes": "rad", "amplitude_no_nes": "rad"})
 
     def amplitudes_at(self, variant: str, speed: float) -> np.ndarray:

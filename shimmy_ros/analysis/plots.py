@@ -42,9 +42,13 @@ def _save(fig: Any, path: str | Path) -> Path:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(p)
+    fig.savefig(p, bbox_inches="tight")  # legends placed outside the axes stay in the picture
     plt.close(fig)
     return p
+
+
+KIND_MARKER = {"periodic": "o", "modulated": "D", "mixed": "s"}
+VARIANT_DX = {"no_nes": -0.2, "nes": 0.2}  # speed offsets [m/s] so that the variants do not overlap
 
 
 def plot_sws_bifurcation(diag: BifurcationDiagram, path: str | Path,
@@ -52,35 +56,49 @@ def plot_sws_bifurcation(diag: BifurcationDiagram, path: str | Path,
     """Single-wheel bifurcation diagram (Fig. 4a / 7a): steady amplitude A_θ (Eq. 24) vs speed.
 
     Top panel linear (as the paper), bottom panel logarithmic (the NES's low branch is ~40× below
-    the LCO). Filled circles: converged runs from the IC set; ▲/▼: up-/down-sweep continuation;
-    grey ×: transient runs (not converged, near a Hopf speed); dashed verticals: linear Hopf speeds;
-    red dotted: θ0 on the basin boundary (unstable solution estimate) if computed; stars: recording
-    points (``recording_points`` with columns speed, amplitude, variant, direction)."""
-    fig, axes = plt.subplots(2, 1, figsize=(7.5, 8.0), dpi=110, sharex=True)
-    r = diag.runs
-    a_eq = diag.settings["rule"]["a_eq"]
+    the LCO). One marker per coexisting solution (a cluster of converged runs of the IC set and the
+    up/down sweeps; ○ periodic, ◇ modulated; bars: min–max of the cluster), offset by ±0.2 m/s per
+    variant so that they do not overlap; lines join a branch only between adjacent grid speeds
+    (never across attractors); equilibria are drawn at 0 (linear) and at the floor ``a_eq`` (log,
+    ▽, said in the legend); runs that did not converge (near a Hopf speed) are not in the clusters
+    and only marked (+) on the log panel; dashed verticals: linear Hopf speeds; red dotted: θ0 on
+    the basin boundary (unstable solution estimate) if computed; stars: recording points
+    (``recording_points`` with columns speed, amplitude, variant, direction)."""
+    fig, axes = plt.subplots(2, 1, figsize=(8.0, 9.6), dpi=110, sharex=True)
+    r, c = diag.runs, diag.clusters
+    a_eq = float(diag.settings["rule"]["a_eq"])
+    grid = np.unique(np.asarray(diag.settings["speeds"], dtype=float))
     for ax, log in zip(axes, (False, True), strict=True):
         for v in diag.settings["variants"]:
-            c = COLORS[v]
-            m = (r["variant"] == v) & r["converged"]
-            amp = np.where(r["kind"] == "equilibrium", 0.0, r["amplitude"])
-            if log:
-                amp = np.maximum(amp, a_eq)
-            ic = m & (r["source"] == "ic")
-            ax.plot(r["speed"][ic], amp[ic], "o", ms=3.5, color=c, alpha=0.6, label=f"{LABEL[v]}: IC set")
-            for src, mk, dx in (("up", "^", -0.12), ("down", "v", 0.12)):
-                mm = m & (r["source"] == src)
-                ax.plot(r["speed"][mm] + dx, amp[mm], mk, ms=5, mfc="none", color=c,
-                        label=f"{LABEL[v]}: {src}-sweep")
+            col, dx = COLORS[v], VARIANT_DX.get(v, 0.0)
+            mv = c["variant"] == v if len(c) else np.zeros(0, dtype=bool)
+            eq = mv & (c["kind"] == "equilibrium") if len(c) else mv
+            if np.any(eq):
+                ax.plot(c["speed"][eq] + dx, np.full(int(np.sum(eq)), a_eq if log else 0.0), "v" if log else "_",
+                        ms=6, color=col, mfc="none",
+                        label=f"{LABEL[v]}: equilibrium (A_θ < {a_eq:g} rad, at the floor)" if log else None)
+            for b in np.unique(c["branch"][mv & ~eq]) if np.any(mv & ~eq) else []:
+                mb = mv & ~eq & (c["branch"] == b)
+                ax.plot(grid + dx, _gapped(grid, c["speed"][mb], c["amplitude"][mb]), "-", color=col, lw=0.9)
+            for kind, mk in KIND_MARKER.items():
+                mk_ = mv & (c["kind"] == kind)
+                if not np.any(mk_):
+                    continue
+                amp = c["amplitude"][mk_]
+                err = np.vstack([amp - c["amplitude_min"][mk_], c["amplitude_max"][mk_] - amp])
+                ax.errorbar(c["speed"][mk_] + dx, amp, yerr=err, fmt=mk, ms=4.5, color=col,
+                            mfc=col if kind == "periodic" else "white", elinewidth=0.8, capsize=0,
+                            label=f"{LABEL[v]}: {kind}")
             tr = (r["variant"] == v) & ~r["converged"]
-            if np.any(tr):
-                ax.plot(r["speed"][tr], np.maximum(r["amplitude"][tr], a_eq if log else 0.0), "x", ms=4,
-                        color="0.6", label=f"{LABEL[v]}: transient (not converged)")
-            for h in diag.hopf.get(v, []):
-                ax.axvline(h["speed"], ls="--", lw=0.8, color=c, alpha=0.6)
+            if log and np.any(tr):
+                ax.plot(r["speed"][tr] + dx, np.maximum(r["amplitude"][tr], a_eq), "+", ms=5, color=col, alpha=0.45,
+                        label=f"{LABEL[v]}: run not converged (not used)")
+            for k, h in enumerate(diag.hopf.get(v, [])):
+                ax.axvline(h["speed"], ls="--", lw=0.8, color=col, alpha=0.6,
+                           label=f"{LABEL[v]}: linear Hopf speed" if k == 0 else None)
         if diag.basin is not None and np.any(diag.basin["found"]):
             b = diag.basin.select(diag.basin["found"])
-            ax.plot(b["speed"], b["boundary"], ":", color="tab:red", lw=1.5,
+            ax.plot(grid, _gapped(grid, b["speed"], b["boundary"]), ":", color="tab:red", lw=1.5,
                     label="basin boundary θ0 (unstable solution estimate)")
         if recording_points is not None and len(recording_points):
             rp = recording_points
@@ -91,33 +109,72 @@ def plot_sws_bifurcation(diag: BifurcationDiagram, path: str | Path,
                         y = np.maximum(rp["amplitude"][mm], a_eq) if log else rp["amplitude"][mm]
                         ax.plot(rp["speed"][mm], y, mk, ms=9, color="tab:green" if v == "nes" else "tab:purple",
                                 mec="k", mew=0.5, label=f"recording {LABEL.get(str(v), v)}, {d}")
-        ax.set_ylabel("steady amplitude A_θ [rad]" + (" (log)" if log else ""))
+        ax.set_ylabel("steady amplitude A_θ [rad]" + (f" (log; equilibria at {a_eq:g})" if log else ""))
         if log:
             ax.set_yscale("log")
         ax.grid(alpha=0.3)
     axes[1].set_xlabel("speed u [m/s]")
-    h, lab = axes[0].get_legend_handles_labels()
-    uniq = dict(zip(lab, h, strict=True))
-    axes[1].legend(uniq.values(), uniq.keys(), fontsize=7, ncol=2, loc="lower center", framealpha=0.9)
-    axes[0].set_title(title or "Single-wheel bifurcation diagram (dashed: linear Hopf speeds)", fontsize=10)
+    uniq: dict[str, Any] = {}
+    for ax in axes:
+        h, lab = ax.get_legend_handles_labels()
+        for hh, ll in zip(h, lab, strict=True):
+            uniq.setdefault(ll, hh)
+    order = [LABEL[v] for v in diag.settings["variants"]]
+    cats = ("periodic", "modulated", "mixed", "equilibrium", "not converged", "Hopf")
+
+    def rank(label: str) -> tuple[int, int]:
+        vi = next((i for i, o in enumerate(order) if label.startswith(o + ":")), len(order))
+        return vi, next((i for i, k in enumerate(cats) if k in label), len(cats))
+
+    uniq = {k: uniq[k] for k in sorted(uniq, key=rank)}
+    axes[1].legend(uniq.values(), uniq.keys(), fontsize=8, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.12),
+                   frameon=False)
+    axes[0].set_title(title or "Single-wheel bifurcation diagram: one marker per coexisting solution", fontsize=10)
     return _save(fig, path)
 
 
+def _gapped(grid: np.ndarray, speeds: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``values`` on the speed ``grid`` with NaN where a speed has none: a line drawn through it
+    breaks there instead of joining points across the gap."""
+    out = np.full(grid.size, np.nan)
+    for u, v in zip(speeds, values, strict=True):
+        out[np.argmin(np.abs(grid - u))] = v
+    return out
+
+
 def plot_epsilon_vs_speed(diag: BifurcationDiagram, path: str | Path) -> Path:
-    """ε (Eq. 23) of each coexisting NES solution vs speed (log scale)."""
+    """ε (Eq. 23) of each coexisting NES solution vs speed (log scale). The low solution is joined
+    only between adjacent grid speeds where ε is defined and > 0; ε = 0 (the NES run comes to rest,
+    the wheel without NES oscillates) is drawn at the axis floor and said so; where both runs come
+    to rest ε = 0/0 is undefined: no point (a gap), the speeds shaded."""
     e = diag.epsilon()
-    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    fig, ax = plt.subplots(figsize=(8.0, 5.6), dpi=110)
+    grid = np.unique(np.asarray(diag.settings["speeds"], dtype=float))
+    step = float(np.min(np.diff(grid))) if grid.size > 1 else 1.0
     if len(e):
-        low = e["epsilon"] < 0.5
-        ax.semilogy(e["speed"][low], np.maximum(e["epsilon"][low], 1e-4), "o-", color="k", ms=4,
+        eps = e["epsilon"]
+        pos = np.isfinite(eps) & (eps > 0)
+        floor = 10 ** np.floor(np.log10(np.min(eps[pos]) / 3.0)) if np.any(pos) else 1e-3
+        low = pos & (eps < 0.5)
+        ax.semilogy(grid, _gapped(grid, e["speed"][low], eps[low]), "o-", color="k", ms=4,
                     label="low-amplitude NES solution")
-        ax.semilogy(e["speed"][~low], e["epsilon"][~low], "s", color="tab:red", ms=4, mfc="none",
+        high = pos & (eps >= 0.5)
+        ax.semilogy(e["speed"][high], eps[high], "s", color="tab:red", ms=5, mfc="none",
                     label="high-amplitude NES solution (LCO)")
+        zero = eps == 0.0
+        if np.any(zero):
+            ax.plot(e["speed"][zero], np.full(int(np.sum(zero)), floor), "v", color="tab:blue", ms=7,
+                    label=f"ε = 0: NES run at rest, no-NES LCO (drawn at the floor {floor:g})")
+        und = np.unique(e["speed"][~e["defined"] & ~np.isinf(eps)])
+        for k, u in enumerate(und):
+            ax.axvspan(u - step / 2, u + step / 2, color="0.88", lw=0, zorder=0,
+                       label="ε undefined (0/0): both runs at rest" if k == 0 else None)
+        ax.set_ylim(bottom=floor / 1.5)
     ax.axhline(0.09, ls=":", color="tab:green", label="paper: ε_min ≈ 0.09 at u = 20 m/s")
     ax.set_xlabel("speed u [m/s]")
     ax.set_ylabel("ε = A_nes / A_sws (Eq. 23) [-]")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
     ax.set_title("Energy ratio ε of the coexisting NES solutions", fontsize=10)
     return _save(fig, path)
 
@@ -267,35 +324,82 @@ def plot_robustness(rob: Robustness, path: str | Path) -> Path:
     return _save(fig, path)
 
 
+def attractor_line(speeds: np.ndarray, amps: np.ndarray, grid: np.ndarray, link_factor: float = 2.5,
+                   a_eq: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) of a line through converged points ``(speeds, amps)`` that joins two of them only at
+    adjacent speeds of ``grid`` and on the same attractor (both at rest, or both oscillating with
+    amplitudes within ``link_factor``); elsewhere a NaN breaks the line."""
+    o = np.argsort(speeds)
+    sp, am = np.asarray(speeds, dtype=float)[o], np.asarray(amps, dtype=float)[o]
+    gi = np.searchsorted(grid, sp - 1e-9)
+    xs: list[float] = []
+    ys: list[float] = []
+    for k in range(sp.size):
+        if k > 0:
+            rest0, rest1 = am[k - 1] < a_eq, am[k] < a_eq
+            same = rest0 and rest1 or (not rest0 and not rest1 and
+                                       max(am[k], am[k - 1]) <= link_factor * min(am[k], am[k - 1]))
+            if gi[k] - gi[k - 1] != 1 or not same:
+                xs.append(float("nan"))
+                ys.append(float("nan"))
+        xs.append(float(sp[k]))
+        ys.append(float(am[k]))
+    return np.array(xs), np.array(ys)
+
+
 def plot_vehicle_bifurcation(vb: VehicleBifurcation, path: str | Path) -> Path:
     """Fig. 14a-c: amplitudes (Eq. 24) of the front and rear steer angles, the lateral speed v_y
-    and the yaw rate vs speed, with and without NES (one fresh run per speed and θ0)."""
+    and the yaw rate vs speed, with and without NES (one fresh run per speed and θ0).
+
+    Converged points only are joined, and only at adjacent speeds on the same attractor
+    (:func:`attractor_line`); runs whose signal did not converge (steer angles: that wheel; v_y, ω_z:
+    any wheel) are marked + and not joined. Variants and initial angles are offset in speed so
+    that markers do not overlap."""
     r = vb.runs
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2), dpi=100)
+    grid = np.unique(r["speed"])
+    th0s = np.unique(r["theta0"])
+    a_eq = float(vb.settings["rule"]["a_eq"])
+    steady = ("equilibrium", "periodic", "modulated")
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), dpi=100)
+    panels = ((axes[0], "amp_theta_FL", "kind_theta_FL", "-", True),
+              (axes[0], "amp_theta_RL", "kind_theta_RL", "--", False),
+              (axes[1], "amp_v_y", None, "-", True), (axes[2], "amp_yaw_rate", None, "-", True))
     for v in vb.settings["variants"]:
         c = COLORS[v]
-        for th in np.unique(r["theta0"]):
+        for ti, th in enumerate(th0s):
             m = (r["variant"] == v) & (r["theta0"] == th)
-            o = np.argsort(r["speed"][m])
-            sp = r["speed"][m][o]
-            mk = "o" if th == np.min(r["theta0"]) else "s"
-            lab = f"{LABEL[v]}, θ0 = {th:g}"
-            axes[0].plot(sp, r["amp_theta_FL"][m][o], mk + "-", color=c, ms=4, lw=0.8, label=f"front (FL), {lab}")
-            axes[0].plot(sp, r["amp_theta_RL"][m][o], mk + "--", color=c, ms=4, lw=0.8, mfc="none",
-                         label=f"rear (RL), {lab}")
-            axes[1].plot(sp, r["amp_v_y"][m][o], mk + "-", color=c, ms=4, lw=0.8, label=lab)
-            axes[2].plot(sp, r["amp_yaw_rate"][m][o], mk + "-", color=c, ms=4, lw=0.8, label=lab)
-        for h in vb.hopf.get(v, []):
+            dx = VARIANT_DX.get(v, 0.0) + (ti - 0.5 * (th0s.size - 1)) * 0.08
+            mk = "o" if ti == 0 else "s"
+            lab = f"{LABEL[v]}, θ0 = {th:g} rad"
+            for ax, col, kind_col, ls, filled in panels:
+                ok = m & (np.isin(r[kind_col], steady) if kind_col else r["converged"])
+                x, y = attractor_line(r["speed"][ok], r[col][ok], grid, a_eq=a_eq)
+                ax.plot(x + dx, y, ls=ls, marker=mk, color=c, ms=4.5, lw=0.9, mfc=c if filled else "white",
+                        label=lab if filled else None)
+                bad = m & ~ok
+                if np.any(bad):
+                    ax.plot(r["speed"][bad] + dx, r[col][bad], "+", color=c, ms=6, alpha=0.5)
+        for k, h in enumerate(vb.hopf.get(v, [])):
             for ax in axes:
-                ax.axvline(h["speed"], ls=":", lw=0.8, color=c, alpha=0.6)
+                ax.axvline(h["speed"], ls=":", lw=0.8, color=c, alpha=0.6,
+                           label=f"{LABEL[v]}: linear Hopf speed" if k == 0 else None)
+    axes[0].plot([], [], "+", color="0.4", ms=6, label="+: run not converged (not used)")
+    axes[0].plot([], [], "k-", label="(a) solid, filled: front wheel FL")
+    axes[0].plot([], [], "k--", marker="o", mfc="white", label="(a) dashed, hollow: rear wheel RL")
     for ax, yl, t in zip(axes, ("steer amplitude A_θ [rad]", "lateral speed amplitude [m/s]",
                                 "yaw-rate amplitude [rad/s]"), ("(a) wheel angle", "(b) lateral speed v_y",
                                                                "(c) yaw rate ω_z"), strict=True):
         ax.set_xlabel("speed u [m/s]")
         ax.set_ylabel(yl)
-        ax.set_title(t + " (dotted: linear Hopf)", fontsize=9)
+        ax.set_title(t, fontsize=10)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=6)
+    uniq: dict[str, Any] = {}
+    for ax in axes:
+        h, lab = ax.get_legend_handles_labels()
+        for hh, ll in zip(h, lab, strict=True):
+            uniq.setdefault(ll, hh)
+    fig.legend(uniq.values(), uniq.keys(), fontsize=8, ncol=4, loc="upper center", bbox_to_anchor=(0.5, 0.0),
+               frameon=False)
     return _save(fig, path)
 
 

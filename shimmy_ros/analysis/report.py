@@ -87,8 +87,13 @@ def _band_text(freqs: Sequence[float], band: Sequence[float]) -> str:
 
 
 def _f(x: float | None, fmt: str = ".3g") -> str:
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+    """A number for the text; "—" when there is none, "undefined" for NaN (e.g. ε = 0/0)."""
+    if x is None:
         return "—"
+    if isinstance(x, float) and math.isnan(x):
+        return "undefined"
+    if isinstance(x, float) and not math.isfinite(x):
+        return "∞" if x > 0 else "−∞"
     return format(x, fmt)
 
 
@@ -124,11 +129,13 @@ def _numbers(cfg: Config, diag: BifurcationDiagram, vb: VehicleBifurcation, grid
     if len(e):
         u20 = _nearest_row(diag, 20.0)
         m = e["speed"] == u20
-        n["eps_u20"] = {"speed": u20, "low": float(np.min(e["epsilon"][m])) if np.any(m) else None,
-                        "high": float(np.max(e["epsilon"][m])) if np.any(m) else None,
+        md = m & e["defined"]  # ε = 0/0 (both runs at rest) is undefined: NaN, never a minimum
+        n["eps_u20"] = {"speed": u20, "low": float(np.min(e["epsilon"][md])) if np.any(md) else None,
+                        "high": float(np.max(e["epsilon"][md])) if np.any(md) else None,
                         "n_solutions": int(np.count_nonzero(m))}
         low = (e["epsilon"] < 0.5) & (e["kind"] != "equilibrium")
-        n["nes_stabilises"] = [float(x) for x in e["speed"][e["kind"] == "equilibrium"]]
+        n["nes_stabilises"] = [float(x) for x in e["speed"][(e["kind"] == "equilibrium") & (e["epsilon"] == 0.0)]]
+        n["eps_undefined"] = [float(x) for x in e["speed"][~e["defined"]]]
         n["reduction"] = {"low_branch_min": float(1 - np.max(e["epsilon"][low])) if np.any(low) else None,
                           "low_branch_max": float(1 - np.min(e["epsilon"][low])) if np.any(low) else None,
                           "u20": 1 - n["eps_u20"]["low"] if (n["eps_u20"]["low"] or 1.0) < 0.5 else None}
@@ -377,6 +384,10 @@ def _section_limit_cycles(n: dict[str, Any], st: ReportSettings) -> list[str]:
               "(ε ≈ 1), as in the paper."
               + (" Where the NES moves the Hopf speed (" + ", ".join(f"{x:g}" for x in n["nes_stabilises"])
                  + " m/s) the trivial solution itself is stable with NES (ε = 0)." if n.get("nes_stabilises") else "")]
+    und = n.get("eps_undefined") or []
+    if und:
+        L += [f"- ε is undefined (0/0: both runs come to rest) at {len(und)} grid speeds "
+              f"({', '.join(f'{x:g}' for x in und)} m/s): NaN in `epsilon_vs_speed.csv`, a gap in the figure."]
     co = n["coexistence"]
     if co["range"]:
         det = [b for b in co["branches"] if b["detached"]]
