@@ -55,7 +55,7 @@ def options(args: argparse.Namespace, params: Path | None) -> suite.SuiteOptions
     """The suite options of bringup's command line."""
     return suite.SuiteOptions(
         params_file=None if params is None else str(params), speed=args.speed, fast=args.fast,
-        max_rtf=args.max_rtf, duration=args.duration, record=args.record is not None,
+        max_rtf=args.max_rtf, free_running=args.free_running, duration=args.duration, record=args.record is not None,
         record_dir=args.record or "", sim_time=args.sim_time, estimator=not args.no_estimator,
         steer_by_wire=not args.no_steer_by_wire, log_level=args.log_level, start_delay=args.start_delay,
         drain=args.drain, stop_timeout=args.stop_timeout)
@@ -76,7 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=(
             "examples:\n"
             "  bringup                                  # real time, config/shimmy.yaml, Ctrl-C to stop\n"
-            "  bringup --fast --duration 30 --record    # 30 s of simulation as fast as possible, recorded\n"
+            "  bringup --fast --duration 30 --record    # 30 s of simulation in lock-step, as fast as the followers, recorded\n"
+            "  bringup --fast --free-running            # as fast as possible, followers may lose messages\n"
             "  bringup --speed 25 --params-file my.yaml\n"
             "  bringup --no-steer-by-wire               # drive /steering/command from your own controller\n"
             "\nexit status: 0 finished or stopped by SIGINT/SIGTERM, 1 a node failed (crashed, killed, or had to\n"
@@ -90,7 +91,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--params-file", type=Path, help="ROS params file for every node (default: "
                     "config/shimmy.yaml of the source tree or of the installed package)")
     ap.add_argument("--speed", type=float, help="chassis_sim simulation.speed [m/s]")
-    ap.add_argument("--fast", action="store_true", help="chassis_sim in fast mode (as fast as possible)")
+    ap.add_argument("--fast", action="store_true", help="chassis_sim in fast mode: lock-step with the "
+                    "followers (as fast as the slowest of them, nothing lost; docs/nodes.md)")
+    ap.add_argument("--free-running", action="store_true",
+                    help="with --fast: do not wait for the followers (chassis_sim sync:=free; they may lose data)")
     ap.add_argument("--max-rtf", type=float, metavar="FACTOR",
                     help="fast mode: cap on the real-time factor (chassis_sim max_real_time_factor)")
     ap.add_argument("--duration", type=float, metavar="S",

@@ -57,6 +57,7 @@ class SuiteOptions:
     speed: float | None = None  # simulation.speed [m/s]
     fast: bool = False  # chassis_sim mode fast
     max_rtf: float | None = None  # fast mode: max_real_time_factor
+    free_running: bool = False  # fast mode without lock-step (chassis_sim sync: free)
     duration: float | None = None  # stop after this many seconds of simulation time
     record: bool = False  # start the recorder
     record_dir: str = ""  # recorder -o (empty: its output_dir)
@@ -135,6 +136,8 @@ def plan(opts: SuiteOptions) -> list[NodeLaunch]:
         sim.arguments += ["--duration", repr(float(opts.duration))]
     if opts.max_rtf is not None:
         sim.parameters["max_real_time_factor"] = float(opts.max_rtf)
+    if opts.fast and opts.free_running:  # default: lock-step with the followers (docs/nodes.md)
+        sim.parameters["sync"] = "free"
     # start integrating only once the followers subscribe to the state topics (and are matched)
     if followers:
         sim.parameters["wait_for_subscribers"] = len(followers)
@@ -172,6 +175,7 @@ LAUNCH_ARGUMENTS: tuple[tuple[str, str, str], ...] = (
     ("speed", "", "chassis_sim simulation.speed [m/s] (empty: the params file's)"),
     ("fast", "false", "chassis_sim in fast mode (as fast as possible)"),
     ("max_rtf", "", "fast mode: cap on the real-time factor (max_real_time_factor)"),
+    ("free_running", "false", "fast mode without lock-step: chassis_sim does not wait for its followers"),
     ("duration", "", "stop everything after this many seconds of simulation time"),
     ("record", "false", "also start the MCAP recorder"),
     ("record_dir", "", "recorder output folder (empty: its output_dir)"),
