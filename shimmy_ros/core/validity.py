@@ -184,13 +184,14 @@ class ValidityChecker:
         """The status of one sample without dwell: (status, reason, β, slip ratio)."""
         lim = self.limits
         beta = math.atan2(v_y, max(abs(u), 1e-9))
-        a = np.abs(np.asarray(slip_angle, dtype=float))
-        i = int(np.argmax(a))
-        ratio = float(a[i] / self.peak.slip_angle) if math.isfinite(self.peak.slip_angle) else 0.0
-        wheel = ("FL", "FR", "RL", "RR")[i] if a.size == 4 else str(i)
-        if not (math.isfinite(beta) and np.all(np.isfinite(a))):
+        a = [abs(float(v)) for v in slip_angle]  # 4 values: plain floats are faster than numpy
+        a_max = max(a)
+        i = a.index(a_max)
+        ratio = a_max / self.peak.slip_angle if math.isfinite(self.peak.slip_angle) else 0.0
+        wheel = ("FL", "FR", "RL", "RR")[i] if len(a) == 4 else str(i)
+        if not (math.isfinite(beta) and math.isfinite(sum(a))):
             return Validity.INVALID, "non-finite state", beta, ratio
-        if a[i] > lim.slip_valid:
+        if a_max > lim.slip_valid:
             return (Validity.INVALID, f"slip angle {wheel} = {slip_angle[i]:.3g} rad beyond the model's range "
                     f"|alpha| <= {lim.slip_valid:g} rad", beta, ratio)
         if abs(beta) > lim.sideslip_valid:
