@@ -208,6 +208,7 @@ def test_every_mutation_gives_a_config_or_one_line(tmp_path: Path) -> None:
             assert "\n" not in result and "\r" not in result, f"{f.name}: not one line: {result!r}"
             assert f.name in result, f"{f.name}: message does not name the file: {result}"
             assert len(result) < 600, result
+    print(f"config fuzz: {N_FILES} files, (valid, refused) per mutation: {counts}")
     # each mutation kind produced refusals (the generator works) and the whole set some configs
     assert all(refused > 0 for _ok, refused in counts.values()), counts
     assert sum(ok for ok, _ in counts.values()) > 0, counts

@@ -151,6 +151,8 @@ def test_sigkill_loses_at_most_a_second_plus_the_chunk_interval(start_ros_python
         n, last, pub_time = _last_kept(bag)
         lag = max(0, last - pub_time) / 1e9 if n else 0.0
         lost = (r["kill_ns"] - last) / 1e9 if n else r["after"]
+        print(f"SIGKILL {r['after']:.3f} s after recording started: kept {n}, last kept {lost:.3f} s before the "
+              f"kill (delivery lag {lag:.3f} s)")
         assert n > 0 and lost <= 1.0 + chunk_interval + lag, (
             f"run {r['k']}: killed {r['after']} s after recording started, {n} messages kept, "
             f"last {lost:.3f} s before the kill (delivery lag {lag:.3f} s)\n{r['proc'].output()}")

@@ -39,10 +39,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.context import Context
 from rclpy.duration import Duration
-from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import Executor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import MessageInfo
 from rosgraph_msgs.msg import Clock
 from shimmy_msgs.msg import BodyState, NesStates, SteeringCommand, WheelStates
 from shimmy_msgs.srv import Kick
@@ -56,6 +57,7 @@ from shimmy_ros.core.steering import CommandGate
 from shimmy_ros.core.validity import POLICIES, Validity, ValidityChecker, ValidityMonitor, ValidityReport
 from shimmy_ros.core.vehicle import VehicleSim
 from shimmy_ros.nodes import convert, lockstep
+from shimmy_ros.nodes.command_link import COMMAND_QUEUE_DEPTH, CommandLink, duplicate_text, other_publishers
 from shimmy_ros.nodes.lifecycle import StopFlag, run_node, spin_ready
 from shimmy_ros.nodes.parameters import (
     NodeParameters,
@@ -105,6 +107,11 @@ NODE_SPECS: tuple[ParamSpec, ...] = (
               runtime=False),
     node_spec("body_frame", "base_link", "", "frame_id of the body-frame twist and of the wheel/NES states",
               kind="str", runtime=False),
+    node_spec("allow_other_publishers", False, "", "false: refuse to start (exit 2) when another node already "
+              "publishes the state topics or /clock (a second simulation on the ROS domain would interleave its "
+              "states), and report one that appears later as an ERROR on /diagnostics; true: report only, for "
+              "deliberate multi-vehicle set-ups (each vehicle in its own namespace, -r __ns:=/car1: its topics "
+              "are then /car1/chassis/..., /clock stays global)", kind="bool", runtime=False),
     node_spec("validity_policy", "continue", "", "when the state loses lateral stability or leaves the model's "
               "range of validity (BodyState.status SLIDING/INVALID): 'continue' (report only), 'hold' (freeze "
               "the state until ~/reset), 'reset_after' (initial state after validity_reset_delay)", kind="choice",
@@ -121,8 +128,10 @@ ALL_SPECS = SCHEMA + NODE_SPECS
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 # Commands: a deeper reader queue, so that a stall of the loop loses none (each is validated).
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+# Messages lost before the node (queue overflow, publisher history, malformed payloads) are counted
+# by nodes/command_link.py (publisher sequence gaps, lost-sample events, own deserialization).
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=COMMAND_QUEUE_DEPTH,
+                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 # Lock-step fast mode: keep-last (deep) instead of keep-all. The followers' acks bound how far any
 # of them lags (a few grants), so nothing they have not received is overwritten; and a reader whose
 # process died (it stays matched until its DDS lease ends, 20 s) cannot fill a keep-all history,
@@ -169,6 +178,7 @@ class SimSettings:
     wait_timeout: float
     world_frame: str
     body_frame: str
+    allow_other_publishers: bool
     validity_policy: str
     validity_reset_delay: float
     steps_per_publish: int
@@ -208,18 +218,23 @@ class ChassisSim(ParameterNode):
         # volatile, keep-last) is compatible with every subscriber QoS except transient-local.
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
         state_qos = LOCKSTEP_STATE_QOS if st.mode == "fast" and st.sync == "lockstep" else STATE_QOS
-        self.pub_wheels = self.create_publisher(WheelStates, "/chassis/wheel_states", state_qos,
+        self.pub_wheels = self.create_publisher(WheelStates, "chassis/wheel_states", state_qos,
                                                 event_callbacks=quiet)
-        self.pub_nes = self.create_publisher(NesStates, "/chassis/nes_states", state_qos, event_callbacks=quiet)
-        self.pub_body = self.create_publisher(BodyState, "/chassis/body_state", state_qos, event_callbacks=quiet)
-        self.pub_pose = self.create_publisher(PoseStamped, "/chassis/pose", state_qos, event_callbacks=quiet)
-        self.pub_twist = self.create_publisher(TwistStamped, "/chassis/twist", state_qos, event_callbacks=quiet)
+        self.pub_nes = self.create_publisher(NesStates, "chassis/nes_states", state_qos, event_callbacks=quiet)
+        self.pub_body = self.create_publisher(BodyState, "chassis/body_state", state_qos, event_callbacks=quiet)
+        self.pub_pose = self.create_publisher(PoseStamped, "chassis/pose", state_qos, event_callbacks=quiet)
+        self.pub_twist = self.create_publisher(TwistStamped, "chassis/twist", state_qos, event_callbacks=quiet)
         self.pub_clock = self.create_publisher(Clock, "/clock", state_qos, event_callbacks=quiet)
         self.pub_tf = self.create_publisher(TFMessage, "/tf", TF_QOS, event_callbacks=quiet)
         self._state_pubs = (self.pub_wheels, self.pub_nes, self.pub_body, self.pub_pose, self.pub_twist)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
-        self._cmd_sub = self.create_subscription(SteeringCommand, "/steering/command", self._on_command,
-                                                 COMMAND_QOS)
+        # raw: the node deserializes (nodes/command_link.py), so malformed payloads and lost messages
+        # are counted instead of being dropped inside rmw without a trace
+        self.cmd_link = CommandLink(SteeringCommand)
+        self._cmd_sub = self.create_subscription(
+            SteeringCommand, "steering/command", self._on_command_raw, COMMAND_QOS, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=self.cmd_link.on_message_lost))
+        self._other_publishers: dict[str, list[str]] = {}
         # lock-step: the followers' acks (one subscription per ~/step_ack topic), see nodes/lockstep.py
         self.hub = lockstep.AckHub(self, self._log_lockstep)
         self._lockstep = st.mode == "fast" and st.sync == "lockstep"
@@ -321,6 +336,15 @@ class ChassisSim(ParameterNode):
         self.cfg, self.st = cfg, st
 
     # -- subscriptions and services -----------------------------------------------------------
+    def _on_command_raw(self, data: bytes, info: MessageInfo) -> None:
+        """The subscription's callback: count what was lost or malformed, then :meth:`_on_command`."""
+        msg = self.cmd_link.decode(data, info)
+        if msg is None:
+            self.get_logger().warning(f"malformed steering command dropped ({self.cmd_link.malformed} so far): "
+                                      f"{self.cmd_link.last_malformed}", throttle_duration_sec=1.0)
+            return
+        self._on_command(msg)
+
     def _on_command(self, msg: SteeringCommand) -> None:
         self.hub.barrier.command(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
         refusal = self.gate.offer(self.sim_time, msg.steer_reference)
@@ -498,8 +522,14 @@ class ChassisSim(ParameterNode):
             if self._period_overruns:
                 timing_level, timing_msg = "WARN", f"{self._period_overruns} overruns in the last period"
             self._pub_times.clear()
+        lost = self.cmd_link.period_lost()
         if g.stale:
-            cmd_level, cmd_msg = "WARN", f"stale: no valid command for {g.age(t):.3g} s, reference ramps to 0"
+            n_pub = self._cmd_sub.get_publisher_count()
+            cmd_level, cmd_msg = "WARN", (f"stale: no valid command for {g.age(t):.3g} s, reference ramps to 0"
+                                          + (f" ({n_pub} publisher(s) matched but silent)" if n_pub else ""))
+        elif lost:
+            cmd_level, cmd_msg = "WARN", (f"{lost} commands lost or malformed before the node in the last period "
+                                          f"(queue depth {COMMAND_QUEUE_DEPTH})")
         elif self._period_refused:
             cmd_level, cmd_msg = "WARN", f"{self._period_refused} commands refused: {g.last_refusal}"
         elif not g.has_command:
@@ -508,6 +538,7 @@ class ChassisSim(ParameterNode):
             cmd_level, cmd_msg = "OK", "fresh"
         arr = DiagnosticArray()
         convert.diagnostics_stamp(arr)  # wall clock, like every node (docs/nodes.md "Time bases")
+        others = self.check_other_publishers()
         arr.status = [
             self._validity_status(t),
             convert.diagnostic_status(f"{NODE_NAME}: integrator", integ_level, integ_msg, {
@@ -523,7 +554,10 @@ class ChassisSim(ParameterNode):
                 "refused_wrong_length": g.refused_length,
                 "last_refusal": g.last_refusal or "none", "stale": g.stale, "stale_events": g.stale_events,
                 "age": g.age(t), "command_timeout": g.timeout, "steer_limit": g.steer_limit,
-                "reference": list(g.current)}),
+                "reference": list(g.current), **self.cmd_link.values()}),
+            convert.diagnostic_status(f"{NODE_NAME}: graph", "ERROR" if others else "OK",
+                                      duplicate_text(others) if others else "the only publisher of its topics",
+                                      {"other_publishers": sorted({n for v in others.values() for n in v})}),
         ]
         self.pub_diag.publish(arr)
         self._diag_wall, self._diag_sim = now, t
@@ -572,7 +606,27 @@ class ChassisSim(ParameterNode):
                 break
             executor.spin_once(timeout_sec=0.05)
 
+    def state_topics(self) -> list[str]:
+        """Fully qualified names of the topics only this simulation should publish."""
+        return [p.topic_name for p in (*self._state_pubs, self.pub_clock)]
+
+    def check_other_publishers(self, startup: bool = False) -> dict[str, list[str]]:
+        """Topics of :meth:`state_topics` that another node publishes too. At start-up (unless
+        ``allow_other_publishers``) that is a ConfigError (exit 2); later it is logged (once per
+        change) and reported as ERROR on /diagnostics."""
+        found = other_publishers(self, self.state_topics())
+        if found and startup and not self.st.allow_other_publishers:
+            raise ConfigError(duplicate_text(found) + ": not starting; stop the other one, use another "
+                              "ROS_DOMAIN_ID, or run each vehicle in its own namespace with "
+                              "allow_other_publishers:=true")
+        if found != self._other_publishers:
+            if found:
+                self.get_logger().error(duplicate_text(found))
+            self._other_publishers = found
+        return found
+
     def run(self, executor: Executor, stop: StopFlag) -> int:
+        self.check_other_publishers(startup=True)
         self.wait_for_subscribers(executor, stop)
         self.wait_for_followers(executor, stop)
         self._publish()  # the initial state at t = 0
