@@ -308,7 +308,7 @@ def test_clock_drives_use_sim_time_nodes(suite: Suite) -> None:
         p.wait_until(lambda c=c: max(clock_received(), default=-1) >= c, 60.0, f"/clock reaching {c} ns")
         samples.append(c)
         t = p.sim_time()
-        p.wait_until(lambda t=t: node_clock() > c and p.sim_time() > t + 0.5, 120.0, "the clock to advance")
+        p.wait_until(lambda c=c, t=t: node_clock() > c and p.sim_time() > t + 0.5, 120.0, "the clock to advance")
     received = clock_received()
     assert all(c in received for c in samples), (samples, sorted(received)[-5:])
     assert samples == sorted(samples) and len(set(samples)) == 3  # it advances with /clock
@@ -459,12 +459,16 @@ def test_external_controller_drives_the_wheels(suite: Suite) -> None:
     p = suite.probe
     assert suite.procs["steer_by_wire"].stop() == 0  # our controller out, a minimal one in
     assert p.set_param("simulation.speed", 10.0).successful
+    # the controller publishes at 100 Hz of wall time, the simulation runs at 4x: 4 s of simulation
+    # time (1 s wall) without a command before it is stale, so a loaded machine does not make the
+    # reference ramp away while it is measured
+    assert p.set_param("command_timeout", 4.0).successful
     p.reset()
     ctl = RosProcess([str(Path(__file__).resolve().parent / "minimal_controller.py"), "--reference", "0.02",
                       "0.02", "0", "0", "--rate", "100"], suite.env, suite.log_dir / "minimal_controller.log")
     try:
         assert ctl.wait_for_output("publishing", 30.0), ctl.output()
-        p.wait_until(lambda: np.asarray(p.last("/chassis/wheel_states").steer_reference)[0] == 0.02, 30.0,
+        p.wait_until(lambda: np.asarray(p.last("/chassis/wheel_states").steer_reference)[0] == 0.02, 60.0,
                      "the external reference in force")
         t0 = p.sim_time()
         p.wait_sim(t0 + 4.0)
@@ -481,15 +485,20 @@ def test_external_controller_drives_the_wheels(suite: Suite) -> None:
     finally:
         assert ctl.stop() == 0, ctl.output()
     # commands stop: stale after command_timeout, then the reference ramps to 0 and it is reported
-    t1 = p.sim_time()
 
     def stale() -> bool:
         d = p.diag("chassis_sim: steering command")
         return d is not None and d[1]["stale"] == "True"
 
+    def ramped_to_zero() -> bool:
+        return bool(np.all(np.asarray(p.last("/chassis/wheel_states").steer_reference) == 0.0))
+
+    # what was received: the reference ramps to 0 (0.02 rad at 0.2 rad/s) after command_timeout of
+    # simulation time without commands, and stays there; then the report says so
+    p.wait_until(ramped_to_zero, 60.0, "the reference ramped to 0 after the commands stopped")
     p.wait_until(stale, 60.0, "stale command on /diagnostics")
-    p.wait_sim(max(t1, p.sim_time()) + 1.0)  # the ramp to 0 (0.02 rad at 0.2 rad/s) is over
-    assert np.all(np.asarray(p.last("/chassis/wheel_states").steer_reference) == 0.0)
+    p.wait_sim(p.sim_time() + 1.0)
+    assert ramped_to_zero()
     assert "stale" in suite.procs["chassis_sim"].output()
 
 
