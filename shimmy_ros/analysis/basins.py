@@ -266,7 +266,7 @@ BASINS = Command("basins", "2-D basins of attraction of the low NES response (Da
 
 def run(argv: Sequence[str] | None = None) -> int:
     """``python -m shimmy_ros.analysis.basins ARGS`` (same as ``shimmy basins ARGS``)."""
-    return standalone_main(BASINS, argv)
+    return standalone_main(BASINS, argv)  # type: ignore[arg-type]
 
 
 if __name__ == "__main__":

@@ -298,6 +298,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-step-check", action="store_true", help="skip the half-step check")
     p.add_argument("--step-check-every", type=int, default=6, help="sub-grid of the half-step check (default 6)")
     p.add_argument("--tile-size", type=int, default=None, help="grid points per tile (default: one ω_s² row)")
+    p.add_argument("--no-continuation", action="store_true",
+                   help="skip the isola range by periodic-orbit continuation at the paper's designs")
     add_engine_arguments(p)
 
 
@@ -355,6 +357,7 @@ def main(a: argparse.Namespace) -> int:
     data = maps.to_dict()
     data["epsilon_minimisation"] = [e.to_dict() for e in eps]
     data["robustness"] = rob
+    data["isola_check"] = [] if a.no_continuation else isola_check(cfg, a.speed, rule)
     files = [write_json(out / "nes_optimise.json", data), maps.table().to_csv(out / "nes_targets.csv"),
              Table.from_rows(rob, {"speed": "m/s"}).to_csv(out / "robustness_critical.csv") if rob else None,
              plot_maps(maps, out / "nes_targets.png", data["epsilon_minimisation"]),
@@ -362,6 +365,28 @@ def main(a: argparse.Namespace) -> int:
     summary = summary_text(data)
     emit(a, {**data, "files": [str(f) for f in files if f]}, summary + f"\nwritten to {out}/")
     return 0
+
+
+def isola_check(cfg: Config, speed: float, rule: TargetRule) -> list[dict[str, Any]]:
+    """u_is,min/u_is,max at the paper's three designs: brute force (this module's definition) beside
+    the continuation's folds of cycles (:mod:`shimmy_ros.analysis.continuation`)."""
+    from shimmy_ros.analysis.targets import design_config, isola_range_continuation
+
+    rows = []
+    for name, d in PAPER_OPTIMA.items():
+        bf = compute_targets(cfg, [d["omega_s2"]], [d["zeta_s"]], speed, rule)
+        try:
+            cont = isola_range_continuation(design_config(cfg, d["omega_s2"], d["zeta_s"]))
+        except AnalysisError as err:
+            cont, note = None, str(err)
+        else:
+            note = "" if cont is not None else "continuation module not available"
+        rows.append({"design": name, "omega_s2": d["omega_s2"], "zeta_s": d["zeta_s"],
+                     "bruteforce": [float(bf.values["u_is_min"][0]), float(bf.values["u_is_max"][0])],
+                     "continuation": list(cont) if cont else [float("nan"), float("nan")], "note": note,
+                     "A_s": float(bf.values["A_s"][0]), "A_BOA": float(bf.values["A_BOA"][0]),
+                     "epsilon": float(bf.values["epsilon"][0])})
+    return rows
 
 
 def summary_text(data: dict[str, Any]) -> str:
@@ -386,10 +411,86 @@ def summary_text(data: dict[str, Any]) -> str:
         lines.append(f"half-step check ({sc['dt'] * 1e3:g} vs {sc['dt_half'] * 1e3:g} ms, {sc['n_points']} points): "
                      + ", ".join(f"{t} max {v['max_abs_diff']:.3g}" for t, v in sc["targets"].items())
                      + f"; attractor mismatches {sc['attractor_mismatch']}")
+    for r in data.get("isola_check", []):
+        lines.append(f"  isola at the paper's {r['design']} design (ω_s² = {r['omega_s2']:.4g}, "
+                     f"ζ_s = {r['zeta_s']:g}): "
+                     f"brute force {r['bruteforce'][0]:.2f}–{r['bruteforce'][1]:.2f} m/s, continuation folds "
+                     f"{r['continuation'][0]:.2f}–{r['continuation'][1]:.2f} m/s; ε = {r['epsilon']:.3f}, "
+                     f"A_BOA = {r['A_BOA']:.4g} rad")
     for r in data.get("robustness", []):
         lines.append(f"  critical {r['parameter']} at u = {r['speed']:g}: {r['critical']:.4g} "
                      f"(bracket {r['last_good']:.4g} .. {r['first_bad']:.4g})")
     return "\n".join(lines)
+
+
+def report_section(results_dir: str | Path = "out/nes_optimise", basins_dir: str | Path = "out/basins"
+                   ) -> dict[str, Any]:
+    """The report's section "NES design against the global dynamics" from the outputs of
+    ``shimmy nes-optimise`` and ``shimmy basins``: ``{"title", "markdown", "figures"}`` (figure paths
+    exist). Missing outputs are named with the command that makes them."""
+    import json
+
+    res, bas = Path(results_dir), Path(basins_dir)
+    md: list[str] = []
+    figs: list[str] = []
+    j = res / "nes_optimise.json"
+    if not j.exists():
+        md.append(f"*No results in `{res}/`: run `shimmy nes-optimise --out {res}`.*")
+    else:
+        d = json.loads(j.read_text())
+        d["speed"] = d.get("speed", 20.0)
+        eps = sorted(d.get("epsilon_minimisation", []), key=lambda x: x["epsilon"] if x["epsilon"] is not None
+                     else math.inf)
+        md.append("| quantity | paper | this model |\n|---|---|---|")
+        if eps:
+            e = eps[0]
+            md.append(f"| ε_min at u = {d['speed']:g} m/s (Nelder-Mead, {len(eps)} starts) | 0.09 at ω_s ≈ 2.4e4, "
+                      f"ζ_s = 9 | {e['epsilon']:.4f} at ω_s = {e['omega_s']:.4g}, ζ_s = {e['zeta_s']:.3g} |")
+        for t in TARGETS:
+            r = d.get("refined", {}).get(t) or d["best"][t]
+            paper = "ω_s² ≈ 556e6, ζ_s = 3.9 (Fig. 10)" if t in ("A_s", "A_dis", "A_BOA") else \
+                "ω_s² ≈ 556e6, ζ_s = 12.0 (Fig. 11)"
+            v = r.get("value")
+            md.append(f"| optimum of {t} ({SENSE[t]}) | {paper} | "
+                      f"{'-' if v is None else f'{v:.4g}'} {TARGET_UNITS[t]} at ω_s² = {r['omega_s2']:.4g}, "
+                      f"ζ_s = {r['zeta_s']:.3g} |")
+        for r in d.get("robustness", []):
+            paper = "δk_s < 1.75e3 1/s²" if r["parameter"] == "delta_k_s" else "δζ_s > −3.7 1/s"
+            crit = r["critical"]
+            md.append(f"| critical {r['parameter']} at u = {r['speed']:g} m/s (bisection, 1 %) | {paper} (u = 20) | "
+                      f"{'not found' if crit is None else f'{crit:.4g}'} |")
+        for r in d.get("isola_check", []):
+            bf, co = r["bruteforce"], r["continuation"]
+            md.append(f"| isola u_is,min–u_is,max at the paper's {r['design']} design | - | brute force "
+                      f"{_fmt(bf[0])}–{_fmt(bf[1])} m/s; continuation folds {_fmt(co[0])}–{_fmt(co[1])} m/s |")
+        sc = d.get("step_check") or {}
+        if sc:
+            md.append(f"\nStep check: {sc['n_points']} designs at dt = {sc['dt'] * 1e3:g} ms and "
+                      f"{sc['dt_half'] * 1e3:g} ms; "
+                      "largest differences: " + ", ".join(f"{t} {v['max_abs_diff']:.3g} {v['unit']}"
+                                                          for t, v in sc["targets"].items())
+                      + f"; designs whose low response changes: {sc['attractor_mismatch']}.")
+        md.append(f"\nMaps: {len(d['omega_s2'])} × {len(d['zeta_s'])} designs, dt = {d['dt'] * 1e3:g} ms, "
+                  f"{d['engine']}, {d['seconds']:.0f} s. Definitions: docs/nes_design.md.")
+        for f in ("nes_targets.png", "robustness_critical.png"):
+            if (res / f).exists():
+                figs.append(str(res / f))
+    for j2 in sorted(bas.glob("basin_*.json")) if bas.exists() else []:
+        b = json.loads(j2.read_text())
+        md.append(f"\nBasin section {b['section']} at u = {b['speed']:g} m/s ({b['shape'][0]} × {b['shape'][1]}, "
+                  f"dt = {b['dt'] * 1e3:g} ms): {100 * b['low_fraction']:.1f} % of the box "
+                  f"{b['box']} reaches the low response (2-D A_BOA); 1-D A_BOA = {b['A_BOA_1d']:.4g} rad"
+                  + (f"; at half the step {b['step_check']['changed']} of {b['step_check']['n_points']} sampled "
+                     "cells change" if b.get("step_check") else "") + ".")
+        png = j2.with_suffix(".png")
+        if png.exists():
+            figs.append(str(png))
+    return {"title": "NES design against the global dynamics (Sect. 3.2-3.4)", "markdown": "\n".join(md),
+            "figures": figs}
+
+
+def _fmt(x: Any) -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.2f}"
 
 
 DESCRIPTION = (
@@ -403,7 +504,7 @@ NES_OPTIMISE = Command("nes-optimise", "NES design vs global dynamics: ε minimi
 
 def run(argv: Sequence[str] | None = None) -> int:
     """``python -m shimmy_ros.analysis.nes_optimise ARGS`` (same as ``shimmy nes-optimise ARGS``)."""
-    return standalone_main(NES_OPTIMISE, argv)
+    return standalone_main(NES_OPTIMISE, argv)  # type: ignore[arg-type]
 
 
 if __name__ == "__main__":

@@ -101,7 +101,7 @@ def run_tile(fn: str, kwargs: dict[str, Any], numba_threads: int = 0) -> Any:
     if numba_threads > 0:
         import numba
 
-        numba.set_num_threads(min(numba_threads, numba.config.NUMBA_NUM_THREADS))
+        numba.set_num_threads(min(numba_threads, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
     return resolve(fn)(**kwargs)
 
 

@@ -300,6 +300,17 @@ def isola_range_bruteforce(cfgs: Sequence[Config], thr: np.ndarray, rule: Target
     return u_min, u_max, c_lo, c_hi
 
 
+def isola_range_continuation(cfg: Config) -> tuple[float, float] | None:
+    """(u_is,min, u_is,max) from the periodic-orbit continuation's folds of cycles
+    (:func:`shimmy_ros.analysis.continuation.isola_range`); None when that module is not there."""
+    try:
+        from shimmy_ros.analysis.continuation import isola_range
+    except ImportError:  # pragma: no cover
+        return None
+    lo, hi = isola_range(cfg)
+    return float(lo), float(hi)
+
+
 # ---------------------------------------------------------------------------------------------
 def epsilon_at(cfg: Config, omega_s2: float, zeta_s: float, speed: float, rule: TargetRule,
                a_ref: float) -> float:
