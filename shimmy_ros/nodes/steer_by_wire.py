@@ -11,6 +11,10 @@ stamped with that body-state time (simulation time), so the node follows the sim
 or not it runs with ``use_sim_time``, and it stops commanding when the body state stops (the
 chassis then treats the command as stale). ``cmd_vel`` older than ``cmd_vel_timeout`` and
 estimates older than ``estimate_timeout`` (both in body-state time since reception) are ignored.
+The yaw-rate demand is clamped to ``max_yaw_rate`` and limited by the friction the tyres carry
+(``u·|r_d| ≤ friction.fraction · friction.mu · g``, :class:`~shimmy_ros.core.steering.SteeringController`);
+refused (non-finite) and clamped ``/cmd_vel`` values and the control periods limited by friction are
+counted and reported on ``/diagnostics`` (WARN).
 """
 
 from __future__ import annotations
