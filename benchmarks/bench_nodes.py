@@ -14,6 +14,11 @@
    between a wheel state arriving here and the estimate with that stamp arriving here (the
    estimator stamps each estimate with its newest sample), the estimator's count of missing
    samples, its compute time per estimate and its CPU use.
+4. The whole suite as ``bringup --fast --record`` starts it (recorder of every topic,
+   shimmy_estimator, steer_by_wire, chassis_sim fast), in lock-step (the default) and
+   free-running: the simulation's real-time factor, the recorded count of each topic against
+   the published count, messages the middleware reports lost, stale-command events and the
+   largest gap between steering commands (in simulation time). ``--lockstep-only`` runs only this.
 
 Every run uses a ROS_DOMAIN_ID of its own (tests/rosproc.py) and localhost discovery.
 """
@@ -162,9 +167,10 @@ def bench_fast(env: dict[str, str], log: Path, duration: float) -> None:
     from rosgraph_msgs.msg import Clock
     from shimmy_msgs.msg import BodyState, NesStates, WheelStates
 
-    print(f"1. chassis_sim fast mode, state topics and /clock at 200 Hz, {duration:g} s simulated")
+    print(f"1. chassis_sim fast mode, free-running (sync: free), state topics and /clock at 200 Hz, "
+          f"{duration:g} s simulated")
     base = ["--fast", "--duration", str(duration), "--ros-args", "-p", "publish_rate:=200.0",
-            "-p", "clock_rate:=200.0", "-p", "nes.enabled:=[false,false,false,false]"]
+            "-p", "clock_rate:=200.0", "-p", "nes.enabled:=[false,false,false,false]", "-p", "sync:=free"]
     sim = Child("fast_alone", sim_args(*base), env, log)
     sim.wait()
     sim.finish()
@@ -282,9 +288,74 @@ def bench_estimator(env: dict[str, str], log: Path, duration: float) -> None:
           f"(os.wait4): estimator {est.cpu / est.wall * 100:.1f}%, sim {sim.cpu / sim.wall * 100:.1f}% of one core")
 
 
+def bench_suite(env: dict[str, str], log: Path, duration: float, sync: str) -> dict[str, Any]:
+    """The whole suite (recorder, estimator, steer_by_wire, chassis_sim --fast with sync) as in
+    ``bringup --fast --record``: real-time factor, and what the recorder wrote against what was
+    published; stale commands and gaps in /steering/command."""
+    from shimmy_ros.recording.reader import Recording
+
+    params = str(ROOT / "config" / "shimmy.yaml")
+    bag = log / f"bag_{sync}"
+    rec = Child(f"suite_{sync}_recorder", ["shimmy_ros.nodes.recorder", "-o", str(bag)], env, log)
+    est = Child(f"suite_{sync}_est", ["shimmy_ros.nodes.shimmy_estimator", "--ros-args", "--params-file", params],
+                env, log)
+    sbw = Child(f"suite_{sync}_sbw", ["shimmy_ros.nodes.steer_by_wire", "--ros-args", "--params-file", params],
+                env, log)
+    for c in (rec, est, sbw):
+        c.wait_for("recording" if c is rec else "ready")
+    sim = Child(f"suite_{sync}_sim", sim_args("--fast", "--duration", str(duration), "--ros-args", "--params-file",
+                                              params, "-p", f"sync:={sync}", "-p", "wait_for_subscribers:=3"),
+                env, log)
+    sim.wait()
+    sim.finish()
+    time.sleep(1.0)  # bringup's drain
+    sbw.finish()
+    est.finish()
+    rec.finish()
+    out, rec_out = sim.output(), rec.output()
+    r = Recording(next(bag.iterdir()))
+    n_state = int(round(duration * 200)) + 1
+    n_cmd = int(round(duration * 50)) + 1
+    expected = {"/chassis/wheel_states": n_state, "/chassis/nes_states": n_state, "/chassis/body_state": n_state,
+                "/chassis/pose": n_state, "/chassis/twist": n_state, "/clock": n_state, "/tf": n_state,
+                "/steering/command": n_cmd, "/shimmy/estimate": int(round(duration * 10)) + 1}
+    got = {k: (r.message_count(k) if k in r.topics() else 0) for k in expected}
+    lost = sum(int(m) for m in re.findall(r"middleware reports (\d+) lost", rec_out))
+    cmd_t = r.arrays("/steering/command")["t"] if "/steering/command" in r.topics() else np.zeros(0)
+    gaps = np.diff(cmd_t) if cmd_t.size > 1 else np.zeros(0)
+    res = {"rtf": node_rtf(out), "expected": expected, "got": got, "lost": lost,
+           "stale": out.count("steering command stale"), "max_gap": float(gaps.max()) if gaps.size else float("nan"),
+           "cpu": {c.name: c.cpu / c.wall * 100 for c in (sim, est, sbw, rec)}}
+    m = re.search(r"lock-step: (\d+) waits, ([0-9.]+) s", out)
+    res["waits"] = (int(m.group(1)), float(m.group(2))) if m else None
+    return res
+
+
+def print_suite(res: dict[str, Any], label: str) -> None:
+    short = {k.rsplit("/", 1)[-1]: f"{res['got'][k]}/{v}" for k, v in res["expected"].items()}
+    equal = all(res["got"][k] == v for k, v in res["expected"].items())
+    print(f"   {label}: real-time factor {res['rtf']:6.1f}x; recorded/published "
+          + ", ".join(f"{k} {v}" for k, v in short.items()))
+    print(f"      recorded == published: {'yes' if equal else 'NO'}; lost (middleware) {res['lost']}; stale events "
+          f"{res['stale']}; largest /steering/command gap {res['max_gap'] * 1e3:.0f} ms of simulation time"
+          + (f"; waited {res['waits'][1]:.2f} s in {res['waits'][0]} lock-step waits" if res["waits"] else ""))
+    print("      CPU (% of one core over each life): " + ", ".join(f"{k.split('_')[-1]} {v:.0f}%"
+                                                           for k, v in res["cpu"].items()))
+
+
+def bench_lockstep(env: dict[str, str], log: Path, duration: float, repeat: int) -> None:
+    print(f"4. the whole suite (recorder of every topic, estimator, steer_by_wire, chassis_sim --fast), "
+          f"{duration:g} s simulated, as bringup --fast --record")
+    for i in range(repeat):
+        print_suite(bench_suite(env, log, duration, "lockstep"), f"lock-step #{i + 1}  ")
+    print_suite(bench_suite(env, log, duration, "free"), "free-running")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="shorter runs")
+    ap.add_argument("--lockstep-only", action="store_true", help="only 4. (the whole suite in lock-step)")
+    ap.add_argument("--repeat", type=int, default=2, help="lock-step runs in 4.")
     args = ap.parse_args()
     lease = reserve_domain_id()
     log = Path(tempfile.mkdtemp(prefix="bench_nodes_"))
@@ -293,9 +364,11 @@ def main() -> None:
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
     print(f"bench_nodes: {os.cpu_count()} CPUs, ROS_DOMAIN_ID {lease.domain_id}, logs in {log}")
     try:
-        bench_fast(env, log, 30.0 if args.quick else 60.0)
-        bench_realtime(env, log, 5.0 if args.quick else 10.0)
-        bench_estimator(env, log, 5.0 if args.quick else 10.0)
+        if not args.lockstep_only:
+            bench_fast(env, log, 30.0 if args.quick else 60.0)
+            bench_realtime(env, log, 5.0 if args.quick else 10.0)
+            bench_estimator(env, log, 5.0 if args.quick else 10.0)
+        bench_lockstep(env, log, 20.0 if args.quick else 60.0, args.repeat)
     finally:
         lease.release()
 

@@ -135,3 +135,22 @@ def test_cdr_stamp_matches_rclpy_serialization() -> None:
     m = WheelStates()
     seconds_to_stamp(12.345, m.header.stamp)
     assert cdr_stamp_ns(serialize_message(m)) == to_ns(12.345)
+
+
+def test_holds_agrees_with_waiting_for() -> None:
+    """The cached per-cycle check gives the same answer as the full one after every change."""
+    bar = Barrier()
+    bar.expect("a")
+    events = [("ack", "a", 0, to_ns(0.02), True), ("cmd", 0), ("ack", "b", 0, to_ns(0.1), False),
+              ("cmd", to_ns(0.02)), ("ack", "a", to_ns(0.02), to_ns(0.04), True), ("lost", "b"),
+              ("ack", "b", to_ns(0.1), to_ns(0.2), False), ("cmd", to_ns(0.04))]
+    for ev in events:
+        if ev[0] == "ack":
+            bar.ack(ev[1], ev[1], ev[2], ev[3], ev[4])
+        elif ev[0] == "cmd":
+            bar.command(ev[1])
+        else:
+            bar.lost(ev[1])
+        for k in range(0, 60):
+            t = k * P
+            assert bar.holds(t) == bool(bar.waiting_for(t)), (ev, t)

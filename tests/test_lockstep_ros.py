@@ -57,7 +57,7 @@ def ros(*extra: str) -> list[str]:
 
 
 def run_suite(start: Any, out: Path, fast: bool, duration: float = DURATION, kill: str | None = None,
-              ) -> tuple[Recording, str, dict[str, Any]]:
+              extra: tuple[str, ...] = ()) -> tuple[Recording, str, dict[str, Any]]:
     """Followers first, chassis_sim last (waiting for the three of them); returns the bag, the
     simulation's output and the processes."""
     tag = "fast" if fast else "rt"
@@ -72,13 +72,12 @@ def run_suite(start: Any, out: Path, fast: bool, duration: float = DURATION, kil
         sim_args.append("--fast")
     sim = start([*sim_args, *ros("-p", "wait_for_subscribers:=3", "-p", "wait_timeout:=60.0",
                                  "-p", f"simulation.initial_steer_angle:={THETA0}",
-                                 "-p", "nes.enabled:=[false,false,false,false]")], name=f"sim_{tag}")
+                                 "-p", "nes.enabled:=[false,false,false,false]", *extra)], name=f"sim_{tag}")
     procs["chassis_sim"] = sim
     if kill is not None:
         assert sim.wait_for_output("lock-step followers", 120), sim.output()
         victim = procs[kill]
-        assert victim.wait_for_output("", 1)
-        time.sleep(0.5)  # mid-run (the run takes several seconds of wall time)
+        time.sleep(1.0)  # mid-run: the run is capped to take duration / max_real_time_factor of wall time
         victim.proc.send_signal(signal.SIGKILL)
         victim.proc.wait(timeout=10)
     rc = sim.wait(timeout=300)
@@ -157,9 +156,9 @@ def test_realtime_and_lockstep_give_the_same_trajectory(start_ros_python, tmp_pa
 
 @pytest.mark.timeout(600)
 def test_sigkilled_follower_does_not_hold_the_simulation(start_ros_python, tmp_path: Path) -> None:
-    duration = 60.0
+    duration = 30.0  # at most 5x real time: >= 6 s of wall time, the estimator is killed after 1 s
     rec, out, procs = run_suite(start_ros_python, tmp_path / "bag", fast=True, duration=duration,
-                                kill="shimmy_estimator")
+                                kill="shimmy_estimator", extra=("-p", "max_real_time_factor:=5.0"))
     assert procs["shimmy_estimator"].proc.returncode == -signal.SIGKILL
     assert "duration reached" in out
     assert "shimmy_estimator lost its liveliness" in out, out

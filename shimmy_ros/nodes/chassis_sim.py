@@ -76,6 +76,7 @@ SYNC_MODES = ("lockstep", "free")
 # 1/simulation.dt a period would be shorter than one step (refused by build()).
 MIN_RATE = 1.0
 MAX_RATE = 2000.0
+MIN_CAP = 0.01  # smallest max_real_time_factor other than 0 (no cap)
 
 NODE_SPECS: tuple[ParamSpec, ...] = (
     node_spec("mode", "realtime", "", "'realtime': paced to the wall clock; 'fast': as fast as possible "
@@ -84,7 +85,8 @@ NODE_SPECS: tuple[ParamSpec, ...] = (
               "1/simulation.dt; rounded to a whole number of integration steps", MIN_RATE, MAX_RATE),
     node_spec("clock_rate", 200.0, "Hz", "rate (simulation time) of /clock, at most 1/simulation.dt; rounded to a "
               "whole number of integration steps", MIN_RATE, MAX_RATE),
-    node_spec("max_real_time_factor", 0.0, "", "fast mode: cap on simulated/wall time (0: no cap)", 0.0, 1e6),
+    node_spec("max_real_time_factor", 0.0, "", "fast mode: cap on simulated/wall time (0: no cap; a cap is at "
+              "least 0.01)", 0.0, 1e6),
     node_spec("sync", "lockstep", "", "fast mode: 'lockstep': advance a period only when every follower "
               "(a node publishing shimmy_msgs/StepAck on ~/step_ack) has acknowledged the previous one and "
               "the controller's command for it has arrived; 'free': free-running", kind="choice",
@@ -194,6 +196,10 @@ def build(values: Mapping[str, Any]) -> tuple[Config, SimSettings]:
         if node[key] * dt > 1.0 + 1e-9:
             raise ConfigError(f"{key} = {node[key]!r} is above 1/simulation.dt = {1.0 / dt:g} Hz: "
                               f"allowed [{MIN_RATE:g}, {min(MAX_RATE, 1.0 / dt):g}] Hz")
+    cap = node["max_real_time_factor"]
+    if 0.0 < cap < MIN_CAP:
+        raise ConfigError(f"max_real_time_factor = {cap!r} is too small a cap: allowed 0 (no cap) or "
+                          f"[{MIN_CAP:g}, 1e+06]")
     spp = max(1, round(1.0 / (node["publish_rate"] * dt)))
     spc = max(1, round(1.0 / (node["clock_rate"] * dt)))
     return cfg, SimSettings(steps_per_publish=spp, steps_per_clock=spc, **node)
@@ -719,6 +725,8 @@ class ChassisSim(ParameterNode):
         liveliness events are served every FAST_SPIN_PERIOD while waiting)."""
         hub, barrier = self.hub, self.hub.barrier
         t_ns = lockstep.to_ns(self.sim_time)
+        if not barrier.holds(t_ns):  # granted: nothing to take (the executor takes acks every 2 ms)
+            return
         hub.take()
         if not barrier.waiting_for(t_ns):
             return
@@ -776,8 +784,8 @@ class ChassisSim(ParameterNode):
                     wall0, sim0 = now, self.sim_time
                     target = now
                 if now < target:
-                    while now < target and not stop:
-                        executor.spin_once(timeout_sec=target - now)
+                    while now < target and not stop and not self._reschedule:  # a new cap applies now
+                        executor.spin_once(timeout_sec=min(target - now, 0.1))
                         now = time.monotonic()
                     next_spin = now + FAST_SPIN_PERIOD
             if now >= next_spin:

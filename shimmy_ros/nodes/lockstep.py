@@ -77,11 +77,13 @@ class Barrier:
         self.last_command_ns: int | None = None  # newest command stamp received
         self.dropped = 0  # followers dropped as dead (or never acking at the start)
         self.joined = 0
+        self._hold_from: int | None = None  # cache: the first t at which a follower holds (None: stale)
 
     def expect(self, key: str) -> None:
         """A follower present at the start: the simulation waits for its first ack at t = 0."""
         f = self.followers.setdefault(key, FollowerState(key))
         f.expected = True
+        self._hold_from = None
 
     def ack(self, key: str, name: str, stamp_ns: int, grant_ns: int, commanded: bool) -> bool:
         """Record an ack; True if it (re)joins a follower (first ack, or alive again)."""
@@ -98,6 +100,7 @@ class Barrier:
             f.commanded_ns = None
         f.acks += 1
         f.alive = True
+        self._hold_from = None
         if new:
             self.joined += 1
         return new
@@ -106,6 +109,16 @@ class Barrier:
         """A steering command stamped ``stamp_ns`` arrived (valid or not)."""
         if self.last_command_ns is None or stamp_ns > self.last_command_ns:
             self.last_command_ns = stamp_ns
+            self._hold_from = None
+
+    def holds(self, t_ns: int) -> bool:
+        """Does any live follower hold the period starting at ``t_ns``? (O(1) between changes:
+        the per-cycle check of the simulation.)"""
+        if self._hold_from is None:
+            live = [f for f in self.followers.values() if f.alive and (f.acks or f.expected)]
+            bounds = [-(1 << 62) if not self.command_arrived(f) else f.grant_ns - EPS_NS for f in live]
+            self._hold_from = min(bounds, default=1 << 62)
+        return t_ns >= self._hold_from
 
     def waiting_for(self, t_ns: int) -> list[FollowerState]:
         """The live followers that hold the period starting at ``t_ns``: not granted that far,
@@ -132,6 +145,7 @@ class Barrier:
             return False
         f.expected = False
         self.dropped += 1
+        self._hold_from = None
         return True
 
     def lost(self, key: str) -> FollowerState | None:
@@ -141,6 +155,7 @@ class Barrier:
             return None
         f.alive = False
         self.dropped += 1
+        self._hold_from = None
         return f
 
     def live(self) -> list[FollowerState]:
