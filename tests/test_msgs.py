@@ -280,13 +280,15 @@ def test_wheel_states_between_two_processes(start_ros_python: Callable[..., RosP
                 executor.spin_once(timeout_sec=0.05)
 
             deadline = time.monotonic() + count / rate + 30.0
-            sent_at = None
+            sent_at, n_seen = None, -1
             while len(received) < count and time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.05)
+                if len(received) != n_seen:  # progress: restart the quiet period
+                    n_seen, sent_at = len(received), None
                 if sent_at is None and f"sent {count}" in publisher.output():
                     sent_at = time.monotonic()
                 if sent_at is not None and time.monotonic() - sent_at > 3.0:
-                    break  # whatever was going to arrive has arrived
+                    break  # all sent and nothing new for 3 s: whatever was going to arrive has arrived
                 assert publisher.poll() is None, publisher.output()
             publisher.wait_for_output(f"sent {count}", timeout=10.0)
             rc = publisher.stop()
