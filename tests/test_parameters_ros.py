@@ -12,6 +12,7 @@ with the node still publishing after each change.
 from __future__ import annotations
 
 import math
+import re
 import sys
 import threading
 import time
@@ -33,10 +34,11 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from shimmy_msgs.msg import WheelStates  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from rosproc import RosProcess, reserve_domain_id, ros_subprocess_env  # noqa: E402
@@ -58,12 +60,15 @@ class Client:
         self.node = Node("test_param_client", context=self.ctx)
         self.lock = threading.Lock()
         self.raw: dict[str, list[bytes]] = defaultdict(list)
-        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self._stamps: dict[str, list[float]] = defaultdict(list)
+        # keep-all reliable, as the publisher: nothing is dropped on our side either
+        qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
         for name, typ in TOPICS.items():
             self.node.create_subscription(typ, name, self._store(name), qos, raw=True)
         self.set_cli = self.node.create_client(SetParameters, f"/{target}/set_parameters")
         self.get_cli = self.node.create_client(GetParameters, f"/{target}/get_parameters")
         self.desc_cli = self.node.create_client(DescribeParameters, f"/{target}/describe_parameters")
+        self.reset_cli = self.node.create_client(Trigger, f"/{target}/reset")
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self._stop = False
@@ -108,14 +113,24 @@ class Client:
     def describe(self, name: str) -> Any:
         return self._call(self.desc_cli, DescribeParameters.Request(names=[name])).descriptors[0]
 
+    def node_time(self) -> float:
+        """The node's simulation time now (from the reply of ~/reset, which keeps the time):
+        what the client has received may lag behind it."""
+        msg = self._call(self.reset_cli, Trigger.Request()).message
+        m = re.search(r"at t = ([0-9.]+) s", msg)
+        assert m, msg
+        return float(m.group(1))
+
     def stamps(self, name: str) -> np.ndarray:
-        """Simulation times of the messages received so far on a topic."""
+        """Simulation times of the messages received so far on a topic (decoded once each)."""
+        done = self._stamps[name]
         with self.lock:
-            raw = list(self.raw[name])
+            new = self.raw[name][len(done):]
         typ = TOPICS[name]
-        if typ is Clock:
-            return np.array([stamp_to_seconds(deserialize_message(b, Clock).clock) for b in raw])
-        return np.array([stamp_to_seconds(deserialize_message(b, typ).header.stamp) for b in raw])
+        for b in new:
+            m = deserialize_message(b, typ)
+            done.append(stamp_to_seconds(m.clock if typ is Clock else m.header.stamp))
+        return np.array(done)
 
     def count(self, name: str) -> int:
         with self.lock:
@@ -159,7 +174,10 @@ def sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Client, RosP
     mp.delenv("ROS_STATIC_PEERS", raising=False)
     mp.delenv("ROS_LOCALHOST_ONLY", raising=False)
     client = Client()
-    proc = RosProcess(["-m", "shimmy_ros.nodes.chassis_sim", "--ros-args", "-p", "diagnostics_period:=0.2",
+    # fast mode, free-running, capped: keep-all reliable state topics, so nothing is lost; the
+    # checks count messages per simulation time
+    proc = RosProcess(["-m", "shimmy_ros.nodes.chassis_sim", "--fast", "--ros-args", "-p", "sync:=free",
+                       "-p", "max_real_time_factor:=2.0", "-p", "diagnostics_period:=0.2",
                        "-p", "nes.enabled:=[false,false,false,false]"], env, tmp / "chassis_sim.log")
     try:
         client.wait(lambda: client.count("/chassis/wheel_states") > 10 or proc.poll() is not None, 90,
@@ -167,8 +185,8 @@ def sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Client, RosP
         assert proc.poll() is None, proc.output()
         yield client, proc
     finally:
+        client.close()  # first: the node's end-of-run flush then waits for no reader of ours
         rc = proc.stop()
-        client.close()
         mp.undo()
         lease.release()
         print(proc.output()[-3000:])
@@ -265,9 +283,11 @@ def test_rate_changes_take_effect(sim: tuple[Client, RosProcess]) -> None:
         for k, v in change.items():
             res = client.set(k, v)
             assert res.successful, res.reason
-        t_set = client.wait_sim(0.05)  # the change applies from here at the latest
-        t_end = client.wait_sim(1.0)
-        client.wait(lambda t_end=t_end: client.stamps("/clock").max() >= t_end, 60, "/clock to catch up")
+        t_set = client.node_time() + 0.01  # the change applies from here at the latest
+        t_end = t_set + 1.0
+        for topic in ("/chassis/wheel_states", "/clock"):
+            client.wait(lambda topic=topic, t_end=t_end: client.stamps(topic).max() >= t_end, 120,
+                        f"{topic} up to {t_end}")
         clk, st = client.stamps("/clock"), client.stamps("/chassis/wheel_states")
         assert _rate(clk, t_set, t_end) == pytest.approx(clock_hz, abs=1.5 / (t_end - t_set)), change
         assert _rate(st, t_set, t_end) == pytest.approx(state_hz, abs=1.5 / (t_end - t_set)), change
@@ -316,8 +336,9 @@ def test_every_runtime_parameter_at_the_ends_of_its_range(sim: tuple[Client, Ros
         for value in _probe_values(spec, rng):
             res = client.set(spec.key, value)
             if not res.successful:  # only a cross-field rule may refuse a value inside the range
-                assert "publish_rate" in spec.key or "clock_rate" in spec.key, (spec.key, value, res.reason)
-                assert "1/simulation.dt" in res.reason
+                assert ("1/simulation.dt" in res.reason and spec.key in ("publish_rate", "clock_rate")) or \
+                    ("too small a cap" in res.reason and spec.key == "max_real_time_factor"), \
+                    (spec.key, value, res.reason)
             n_set += 1
             n0 = client.count("/chassis/wheel_states")
             client.wait(lambda n0=n0: client.count("/chassis/wheel_states") > n0 + 1 or proc.poll() is not None,
