@@ -135,10 +135,11 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPo
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=COMMAND_QUEUE_DEPTH,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 # Lock-step fast mode: keep-last (deep) instead of keep-all. The followers' acks bound how far any
-# of them lags (a few grants), so nothing they have not received is overwritten; and a reader whose
+# of them lags (a few grants), so nothing they have not received is overwritten (a non-following
+# reader, e.g. a test probe, may lag 5000 samples); and a reader whose
 # process died (it stays matched until its DDS lease ends, 20 s) cannot fill a keep-all history,
 # which makes publish() fail after 5000 samples.
-LOCKSTEP_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+LOCKSTEP_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.VOLATILE)
 # /clock: reliable publisher (matches rclpy's best-effort clock subscription and reliable recorders).
 CLOCK_QOS = STATE_QOS
