@@ -226,3 +226,15 @@ def test_nes_isola_stable_part_matches_brute_force(cfg) -> None:  # type: ignore
     m = b.stable & (np.abs(b.u - 18.0) < 0.3)
     assert np.any(m)
     assert np.min(np.abs(b.amp_steer_angle[m] / res.amplitude[0] - 1)) < 0.01
+
+
+@pytest.mark.parametrize("name,nes", [("sws3", False), ("sws5", True)])
+def test_parameter_derivative_matches_finite_difference(cfg, name, nes) -> None:  # type: ignore[no-untyped-def]
+    s = ct.sws_system(cfg, nes, 20.0)
+    d = s.dim
+    for _ in range(3):
+        x = RNG.normal(size=d) * s.scale
+        out = np.empty(d)
+        sh._fp(s.sys_id, x, s.p, P_U, s.p.copy(), np.empty(d), np.empty(d), out)
+        fd = (s.f(x, 20.0 + 1e-5) - s.f(x, 20.0 - 1e-5)) / 2e-5
+        np.testing.assert_allclose(out, fd, rtol=1e-6, atol=1e-8)

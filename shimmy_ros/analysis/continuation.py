@@ -423,8 +423,8 @@ def _continue(sysm: System, Y0: np.ndarray, t0: np.ndarray, u_range: tuple[float
             step = max(step * 0.6, ds_min)
     uniq: list[SpecialPoint] = []
     for sp in special:  # a closed loop may pass a point twice
-        if not any(o.type == sp.type and abs(o.u - sp.u) < 1e-6 * max(1.0, abs(sp.u))
-                   and abs(o.amp_steer_angle - sp.amp_steer_angle) < 1e-6 * max(sp.amp_steer_angle, 1e-9)
+        if not any(o.type == sp.type and abs(o.u - sp.u) < 1e-5 * max(1.0, abs(sp.u))
+                   and abs(o.amp_steer_angle - sp.amp_steer_angle) < 1e-4 * max(sp.amp_steer_angle, 1e-9)
                    for o in uniq):
             uniq.append(sp)
     special = uniq

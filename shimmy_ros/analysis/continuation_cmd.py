@@ -97,7 +97,8 @@ def plot(results: dict[str, tuple[list[Branch], list[Attractor]]], path: Path, t
         ax.plot([], [], "k--", label="unstable")
         ax.set_xlabel("speed u [m/s]")
         ax.set_ylabel("amplitude max |θ| [rad]")
-        ax.set_title(f"{'SWS with NES' if model == 'sws_nes' else 'SWS without NES'}{title}")
+        names = {"sws_nes": "SWS with NES", "sws": "SWS without NES"}
+        ax.set_title(f"{names.get(model, model)}{title}")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper right", ncol=2)
     fig.tight_layout()

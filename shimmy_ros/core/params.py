@@ -408,7 +408,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("nes.enabled", (True, True, True, True), "", "NES active per wheel (FL, FR, RL, RR)",
               kind="bool4", runtime=True),
     ParamSpec("nes.damping_law", "linear", "", "NES damping law: 'linear' (C_NES e_y', Eq. 18) or "
-              "'piecewise_quadratic' (C_NES + C_2 (|e_y| - e_0)^2 above e_0; docs/global_dynamics.md)",
+              "'piecewise_quadratic' (C_NES + C_2 (abs(e_y) - e_0)^2 above e_0; docs/global_dynamics.md)",
               kind="choice", choices=("linear", "piecewise_quadratic")),
     _f("nes.C_2", 0.0, "N s/m^3", "stroke-quadratic damping coefficient C_2 (damping_law piecewise_quadratic)",
        lo=0.0, lo_open=False, hi=1e12),

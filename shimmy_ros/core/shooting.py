@@ -178,7 +178,19 @@ def system_jac(sys: int, x: np.ndarray, p: np.ndarray, J: np.ndarray) -> None:
 @njit(cache=True)
 def _fp(sys: int, x: np.ndarray, p: np.ndarray, ipar: int, pw: np.ndarray, a: np.ndarray,
         b: np.ndarray, out: np.ndarray) -> None:
-    """Central difference ∂f/∂p_ipar into ``out`` (``pw``, ``a``, ``b`` are work arrays)."""
+    """∂f/∂p_ipar into ``out``: analytic for the speed of the SWS (Eq. 1, 6: the gyroscopic damping
+    and the slip kinematics) and for λ of the normal form, else a central difference (``pw``,
+    ``a``, ``b`` are work arrays)."""
+    if (sys == SYS_SWS3 or sys == SYS_SWS5) and ipar == P_U:
+        for i in range(x.shape[0]):
+            out[i] = 0.0
+        out[1] = -p[P_GYRO] * x[1] / p[P_JW]
+        out[2] = (-x[0] - x[2]) / p[P_SIGMA]
+        return
+    if sys == SYS_BAUTIN and ipar == 0:
+        out[0] = x[0]
+        out[1] = x[1]
+        return
     h = 1e-6 * (1.0 + abs(p[ipar]))
     pw[ipar] = p[ipar] + h
     system_rhs(sys, x, pw, a)
