@@ -165,3 +165,29 @@ def test_sigkilled_follower_does_not_hold_the_simulation(start_ros_python, tmp_p
     n_states = int(round(duration * RATE)) + 1
     assert rec.message_count("/chassis/wheel_states") == n_states  # the live recorder got everything
     assert "within 30 s" not in out  # the end-of-run flush did not wait for the dead reader's acks
+
+
+@pytest.mark.timeout(600)
+def test_external_controller_as_a_lockstep_follower(start_ros_python, tmp_path: Path) -> None:
+    """tests/minimal_controller.py --lockstep answers every body state: the simulation waits for
+    each answer, so even the first period (from t = 0) runs with the controller's reference."""
+    duration, ref = 2.0, [0.02, 0.02, 0.0, 0.0]
+    out = tmp_path / "bag"
+    rec = start_ros_python(["-m", "shimmy_ros.nodes.recorder", "-o", str(out), "--topics",
+                            "/chassis/wheel_states", "/steering/command"], name="rec")
+    ctl = start_ros_python([str(ROOT / "tests" / "minimal_controller.py"), "--reference", *map(str, ref),
+                            "--lockstep"], name="ctl")
+    assert rec.wait_for_output("recording", 120) and ctl.wait_for_output("lock-step follower", 120)
+    sim = start_ros_python(["-m", "shimmy_ros.nodes.chassis_sim", "--fast", "--speed", str(SPEED), "--duration",
+                            str(duration), *ros("-p", "wait_for_subscribers:=2", "-p", "wait_timeout:=60.0")],
+                           name="sim")
+    assert sim.wait(timeout=300) == 0, sim.output()
+    ctl.stop(timeout=20)
+    time.sleep(0.5)
+    rec.stop(timeout=20)
+    r = Recording(next(out.iterdir()))
+    n = int(round(duration * RATE)) + 1
+    w = r.arrays("/chassis/wheel_states")
+    assert len(w["t"]) == n and r.message_count("/steering/command") >= n - 1
+    assert np.array_equal(w["steer_reference"][1:], np.tile(ref, (n - 1, 1)))  # from the first period on
+    assert "stale" not in sim.output()
