@@ -103,16 +103,22 @@ def _check_cfg(cfg: Config) -> None:
         raise ContinuationError(f"nes.omega_s^2 = {w2!r} is negative: allowed [0, inf) 1/(m s)^2")
 
 
-def sws_system(cfg: Config, nes: bool, u: float = 20.0) -> System:
-    """SWS (3 states) or SWS + NES (5 states) with the speed ``u`` [m/s] as continued parameter."""
+def sws_system(cfg: Config, nes: bool, u: float = 20.0, step_scale: float = 1.0) -> System:
+    """SWS (3 states) or SWS + NES (5 states) with the speed ``u`` [m/s] as continued parameter.
+
+    ``step_scale`` multiplies the RK4 step (0.5: half the step, twice the steps per period)."""
     _check_cfg(cfg)
+    if not (math.isfinite(step_scale) and 0.01 <= step_scale <= 10.0):
+        raise ContinuationError(f"step_scale = {step_scale!r} is out of range: allowed [0.01, 10]")
     p = sws_params(cfg, u, nes)
     l = cfg.nes.l
     amp: dict[str, Callable[[np.ndarray], np.ndarray]] = {"steer_angle": lambda o: o[:, 0]}
     if nes:
         amp["nes_stroke"] = lambda o: o[:, 3] - l * o[:, 0]
-        return System("sws5", 5, p, P_U, np.array([0.05, 2.0, 0.05, 0.02, 1.0]), 2.5e-4, 400, 10.0, amp)
-    return System("sws3", 3, p, P_U, np.array([0.05, 2.0, 0.05]), 1e-3, 200, 10.0, amp)
+        return System("sws5", 5, p, P_U, np.array([0.05, 2.0, 0.05, 0.02, 1.0]), 2.5e-4 * step_scale,
+                      int(round(400 / step_scale)), 10.0, amp)
+    return System("sws3", 3, p, P_U, np.array([0.05, 2.0, 0.05]), 1e-3 * step_scale, int(round(200 / step_scale)),
+                  10.0, amp)
 
 
 def bautin_system(omega: float = 1.0, b: float = 1.0) -> System:
@@ -706,7 +712,7 @@ def _same_branch(br: Branch, u: float, amp: float, rtol: float = 0.01) -> bool:
 def continue_cycles(cfg: Config, nes: bool, u_range: Sequence[float] = (5.0, 45.0),
                     seeds: Sequence[float] | str | None = "auto", ds: float = 0.02, ds_min: float = 1e-5,
                     ds_max: float = 0.03, max_points: int = 400, seed_theta0: Sequence[float] = (0.003, 0.03, 0.1, 0.3),
-                    from_hopf: bool = True, amp_min: float = 2.5e-3,
+                    from_hopf: bool = True, amp_min: float = 2.5e-3, step_scale: float = 1.0,
                     progress: Callable[[str], None] | None = None) -> list[Branch]:
     """Every branch of limit cycles of the SWS (``nes=False``, 3 states) or SWS + NES (5 states)
     over ``u_range`` [m/s]: from each Hopf point and from brute-force seeds at the speeds ``seeds``
@@ -714,7 +720,8 @@ def continue_cycles(cfg: Config, nes: bool, u_range: Sequence[float] = (5.0, 45.
 
     ``ds``, ``ds_min``, ``ds_max`` are arclength steps in the scaled variables (states over their
     typical size, u over 10 m/s). Each branch carries its special points (fold / PD / NS / hopf with
-    exact u). A seed whose orbit already lies on a traced branch (1 %) is skipped."""
+    exact u). A seed whose orbit already lies on a traced branch (1 %) is skipped. ``step_scale``
+    scales the RK4 step of the shooting (:func:`sws_system`; 0.5 for a half-step check)."""
     lo, hi = _check_range(u_range)
     if max_points < 2:
         raise ContinuationError(f"max_points = {max_points!r} is out of range: allowed >= 2")
@@ -730,7 +737,7 @@ def continue_cycles(cfg: Config, nes: bool, u_range: Sequence[float] = (5.0, 45.
     for s in seed_us:
         if not math.isfinite(s) or not lo <= s <= hi:
             raise ContinuationError(f"seed speed {s!r} is outside u_range [{lo:g}, {hi:g}] m/s")
-    sysm = sws_system(cfg, nes, 0.5 * (lo + hi))
+    sysm = sws_system(cfg, nes, 0.5 * (lo + hi), step_scale)
     say = progress or (lambda s: None)
     hopf = [h.speed for h in hopf_points(cfg, "sws_nes" if nes else "sws", 0.5, 80.0)]
     branches: list[Branch] = []
@@ -815,11 +822,14 @@ def _join(parts: list[Branch]) -> Branch:
                   ends=(b.ends[1], a.ends[1]))
 
 
-def isola_range(cfg: Config, u_probe: Sequence[float] = (18.0, 20.0, 22.0), u_range: Sequence[float] = (3.0, 60.0),
-                theta0: Sequence[float] = (0.1, 0.3), nes: bool = True, **kw: Any) -> tuple[float, float]:
-    """(u_is,min, u_is,max) [m/s]: the folds of cycles bounding the isola (a closed branch of limit
-    cycles not connected to a Hopf point) reached by brute-force seeds at the speeds ``u_probe``;
-    (NaN, NaN) when no seed lands on a closed branch with folds."""
+def isola_range(cfg: Config, u_probe: Sequence[float] = (18.0,), u_range: Sequence[float] = (3.0, 60.0),
+                theta0: Sequence[float] = (0.1,), nes: bool = True, **kw: Any) -> tuple[float, float]:
+    """(u_is,min, u_is,max) [m/s]: the extreme speeds (folds of cycles) of the isola — a closed branch
+    of limit cycles not connected to a Hopf point — on which the brute-force attractors from
+    ``theta0`` at the speeds ``u_probe`` lie (the widest if several); (NaN, NaN) when none of them
+    is periodic on a closed branch (e.g. the high response is quasi-periodic there, or none exists).
+    ``kw`` go to :func:`continue_cycles` (default here ``ds_max = 0.06``: fewer points, same folds)."""
+    kw.setdefault("ds_max", 0.06)
     brs = continue_cycles(cfg, nes, u_range, seeds=list(u_probe), seed_theta0=theta0, from_hopf=False, **kw)
     best: tuple[float, float] = (float("nan"), float("nan"))
     for b in closed_branches(brs):

@@ -50,6 +50,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ds", type=float, default=0.02, help="first arclength step (scaled units, default 0.02)")
     p.add_argument("--ds-max", type=float, default=0.03, help="largest arclength step (default 0.03)")
     p.add_argument("--max-points", type=int, default=400, help="most points per branch direction (default 400)")
+    p.add_argument("--step-scale", type=float, default=1.0, help="scale of the shooting's RK4 step (0.5: the "
+                   "half-step check; default 1: 1 ms without NES, 0.25 ms with NES)")
     p.add_argument("--bf-speeds", default="6:44:2", help="speeds of the brute-force diagram drawn below "
                    "(LO:HI:STEP or list; 'none' to skip) [m/s]")
     p.add_argument("--bf-theta0", default="0.001,0.01,0.1",
@@ -155,7 +157,7 @@ def main(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         brs = continue_cycles(cfg, nes, (args.u_min, args.u_max), seeds=seeds, ds=args.ds, ds_max=args.ds_max,
                               ds_min=min(1e-5, args.ds), max_points=args.max_points, seed_theta0=theta0,
-                              progress=say)
+                              step_scale=args.step_scale, progress=say)
         t_cont = time.perf_counter() - t0
         say(f"[{m}] brute-force diagram: {len(bf_speeds)} speeds x {len(bf_theta0)} theta0")
         t0 = time.perf_counter()
