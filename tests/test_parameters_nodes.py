@@ -27,7 +27,7 @@ from shimmy_msgs.msg import BodyState, WheelStates  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from rosproc import reserve_domain_id  # noqa: E402
-from test_parameters_ros import _probe_values  # noqa: E402
+from test_ranges_offline import probe_values as _probe_values  # noqa: E402
 
 from shimmy_ros.nodes import convert  # noqa: E402
 

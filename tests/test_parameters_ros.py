@@ -42,8 +42,8 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from rosproc import RosProcess, reserve_domain_id, ros_subprocess_env  # noqa: E402
+from test_ranges_offline import probe_values  # noqa: E402
 
-from shimmy_ros.core.params import SCHEMA, ParamSpec  # noqa: E402
 from shimmy_ros.nodes.convert import stamp_to_seconds  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
@@ -298,27 +298,7 @@ def test_rate_changes_take_effect(sim: tuple[Client, RosProcess]) -> None:
 
 
 # -- property test: every runtime parameter to the ends of its range --------------------------
-def _probe_values(spec: ParamSpec, rng: np.random.Generator) -> list[Any]:
-    """Both ends (closed), the smallest/largest floats inside, a few log-uniform values inside."""
-    if spec.kind == "bool4":
-        return [[bool(b) for b in rng.integers(0, 2, 4)] for _ in range(2)] + [[True] * 4, [False] * 4]
-    if spec.kind == "choice":
-        return list(spec.choices)
-    if spec.kind in ("str", "str_list", "bool"):
-        return [spec.default]
-    lo, hi = spec.smallest(), spec.largest()
-    lo = -1e300 if lo is None else lo
-    hi = 1e300 if hi is None else hi
-    vals = [lo, hi, math.nextafter(lo, math.inf), math.nextafter(hi, -math.inf)]
-    if lo > 0:
-        vals += list(np.exp(rng.uniform(math.log(lo), math.log(hi), 2)))
-    else:
-        vals += list(rng.uniform(lo, hi, 2))
-    if spec.kind == "int":
-        vals = sorted({int(math.ceil(lo)), int(math.floor(hi))})
-    if spec.kind == "float4":
-        return [[float(v)] * 4 for v in vals]
-    return [float(v) for v in vals]
+_probe_values = probe_values
 
 
 def test_every_runtime_parameter_at_the_ends_of_its_range(sim: tuple[Client, RosProcess]) -> None:
@@ -348,25 +328,3 @@ def test_every_runtime_parameter_at_the_ends_of_its_range(sim: tuple[Client, Ros
         assert res.successful, (spec.key, res.reason)
     assert n_set > 60
     assert "Traceback" not in proc.output()
-
-
-def test_every_model_key_offline_at_the_ends_of_its_range() -> None:
-    """The model keys (read-only in the node) through Config and a short offline run each."""
-    from shimmy_ros.core.integrate import integrate_fvm
-    from shimmy_ros.core.model import fvm_params
-    from shimmy_ros.core.params import default_config
-    from shimmy_ros.core.vehicle import initial_state
-
-    rng = np.random.default_rng(7)
-    base = default_config()
-    for spec in SCHEMA:
-        for value in _probe_values(spec, rng):
-            try:
-                cfg = base.replace(**{spec.key: value})
-            except Exception as err:  # only the documented cross-field rule may refuse
-                assert "must be > 0" in str(err), (spec.key, value, err)
-                continue
-            t, h, status = integrate_fvm(initial_state(cfg, cfg.simulation.initial_steer_angle), fvm_params(cfg),
-                                         cfg.simulation.dt, 20 * cfg.simulation.dt, None,
-                                         cfg.simulation.divergence_limit)
-            assert t.size >= 1 and status in (0, 1, 2), (spec.key, value)
