@@ -116,7 +116,7 @@ def test_energy_balance_without_tyre_closes_and_nes_never_injects() -> None:
 
 
 def test_printed_nes_sign_would_inject_energy() -> None:
-    """The paper's printed -F_NES l (Eq. 17) makes energy rise; ours closes (model notes)."""
+    """The paper's printed -F_NES l (Eq. 17) makes energy rise; ours closes (docs/model.md, correction 5)."""
     c = default_config()
     cons = dataclasses.replace(c, tyre=dataclasses.replace(c.tyre, mu=0.0),
                                wheel=dataclasses.replace(c.wheel, C_w=0.0, J_wy=0.0),

@@ -3,7 +3,7 @@
 What is computed
 ----------------
 For every speed ``u`` of a grid and every *variant* (``"no_nes"``: the SWS of Eq. 1/6 with the NES
-locked; ``"nes"``: Eq. 17-18 with the sign corrections of the model notes) the steady-state
+locked; ``"nes"``: Eq. 17-18 with the sign corrections of docs/model.md) the steady-state
 amplitude ``A_θ`` (Eq. 24: mean ``|θ|`` over the peaks ``|θ_m| > max(|θ_{m−1}|, |θ_{m+1}|)``) is
 measured from
 

@@ -1,6 +1,6 @@
 """Calibration of the tyre's μF_z against the paper's Hopf speeds (Sect. 2.3: 14 and 33 m/s).
 
-The paper gives neither μ nor F_z. No single μF_z reproduces both Hopf speeds (the model notes):
+The paper gives neither μ nor F_z. No single μF_z reproduces both Hopf speeds (docs/model.md):
 the default fits both in the least-squares sense on ``log u`` — it minimises
 ``(ln(u_1/14))² + (ln(u_2/33))²`` over μF_z with the SWS Hopf speeds of
 :func:`shimmy_ros.core.stability.hopf_points` — and ``tyre.mu`` is that value divided by

@@ -7,7 +7,7 @@ Mechanical energy (by-wire reference δ_ref = 0):
 
 Powers: wheel damper ``P_wheel = (C_w + J_wy γ u/R) θ'²`` (the gyroscopic term acts as damping
 in Eq. 1), NES damper ``P_nes = (C_NES + m_s δζ_s) e_y'²``, and the tyre's power on the wheel
-``P_tyre = d·Fmf(α)·θ'``. With the corrected signs (model notes: ``+l F_NES`` on the wheel)
+``P_tyre = d·Fmf(α)·θ'``. With the corrected signs (docs/model.md, correction 5: ``+l F_NES`` on the wheel)
 ``d/dt (E_wheel + E_nes) = P_tyre − P_wheel − P_nes`` exactly; the NES never injects energy.
 """
 

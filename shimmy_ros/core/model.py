@@ -4,7 +4,7 @@ The compiled kernels (numba ``@njit``) take a flat float64 parameter vector buil
 :func:`sws_params` / :func:`fvm_params`; :mod:`shimmy_ros.core.reference` holds an independent,
 plain-numpy transcription of the same equations used as the test oracle.
 
-Equations (paper numbers; corrections from the project's model notes, which are authoritative):
+Equations (paper numbers; corrections of the printed equations and their evidence: docs/model.md):
 
 * Magic Formula, Eq. 7 *with its outer arctan restored*:
   ``Fmf(α) = μF_z sin(C atan(Bα − E(Bα − atan Bα)))``, slope at 0 ``K_y = μF_z B C``.

@@ -5,7 +5,7 @@ truth for defaults, units, bounds and descriptions: the YAML loader, the ``--set
 command line, the ROS parameter descriptors of the nodes and the README's parameter table all come
 from it.
 
-Defaults are Table 1 of the paper, plus what the paper leaves out (see ``model-notes.md``):
+Defaults are Table 1 of the paper, plus what the paper leaves out (see ``docs/model.md``):
 
 * ``tyre.mu`` and ``tyre.F_z`` are not given by the paper. ``tyre.F_z`` defaults to the static
   front-wheel load ``m_v g l_r / (2 (l_f + l_r))`` and ``tyre.mu`` to the value that
