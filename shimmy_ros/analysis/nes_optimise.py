@@ -295,6 +295,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robust-speeds", default=",".join(f"{u:g}" for u in DEFAULT_ROBUST_SPEEDS),
                    help="speeds [m/s] of the critical δk_s, δζ_s bisection")
     p.add_argument("--no-refine", action="store_true", help="do not refine the grid optima")
+    p.add_argument("--refine-evals", type=int, default=24, help="Nelder-Mead evaluations per refined optimum")
     p.add_argument("--no-step-check", action="store_true", help="skip the half-step check")
     p.add_argument("--step-check-every", type=int, default=6, help="sub-grid of the half-step check (default 6)")
     p.add_argument("--tile-size", type=int, default=None, help="grid points per tile (default: one ω_s² row)")
@@ -346,7 +347,7 @@ def main(a: argparse.Namespace) -> int:
     eps = minimise_epsilon(cfg, starts, a.speed, rule)
     maps = target_maps(cfg, w2, zs, a.speed, rule, engine, a.tile_size)
     if not a.no_refine:
-        refine_all(cfg, maps)
+        refine_all(cfg, maps, max_eval=a.refine_evals)
     if not a.no_step_check:
         step_check(cfg, maps, a.step_check_every)
     rob: list[dict[str, Any]] = []

@@ -37,29 +37,30 @@ import numpy as np
 from shimmy_ros.analysis.errors import AnalysisError
 
 CODE_MODULES = ("shimmy_ros.core.model", "shimmy_ros.core.integrate", "shimmy_ros.analysis.targets",
-                "shimmy_ros.analysis.basins", "shimmy_ros.analysis.nes_optimise", "shimmy_ros.analysis.nes_study")
-"""Modules whose source enters the tile keys."""
+                "shimmy_ros.analysis.steady_state")
+"""Modules whose source enters the tile keys (the physics and the measurement rules), plus the
+module of the tile function itself (see :func:`tile_key`)."""
 
 
 class SweepError(AnalysisError):
     """A sweep cannot run (bad grid, unreachable scheduler, failed tile)."""
 
 
-_CODE_VERSION: str | None = None
+_CODE_VERSION: dict[tuple[str, ...], str] = {}
 
 
-def code_version() -> str:
-    """SHA-256 (16 hex digits) of the source files of :data:`CODE_MODULES`."""
-    global _CODE_VERSION
-    if _CODE_VERSION is None:
+def code_version(extra: Sequence[str] = ()) -> str:
+    """SHA-256 (16 hex digits) of the source files of :data:`CODE_MODULES` and ``extra`` modules."""
+    names = tuple(CODE_MODULES) + tuple(n for n in extra if n not in CODE_MODULES)
+    if names not in _CODE_VERSION:
         h = hashlib.sha256()
-        for name in CODE_MODULES:
+        for name in names:
             spec = importlib.util.find_spec(name)
             if spec is not None and spec.origin and os.path.exists(spec.origin):
                 h.update(name.encode())
                 h.update(Path(spec.origin).read_bytes())
-        _CODE_VERSION = h.hexdigest()[:16]
-    return _CODE_VERSION
+        _CODE_VERSION[names] = h.hexdigest()[:16]
+    return _CODE_VERSION[names]
 
 
 def _canonical(o: Any) -> Any:
@@ -87,7 +88,8 @@ def _canonical(o: Any) -> Any:
 
 def tile_key(fn: str, kwargs: dict[str, Any]) -> str:
     """Content address of a tile: SHA-256 of function, arguments and code version."""
-    text = json.dumps({"fn": fn, "kwargs": _canonical(kwargs), "code": code_version()}, sort_keys=True)
+    text = json.dumps({"fn": fn, "kwargs": _canonical(kwargs), "code": code_version((fn.partition(":")[0],))},
+                      sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
