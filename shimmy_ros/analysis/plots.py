@@ -51,6 +51,14 @@ KIND_MARKER = {"periodic": "o", "modulated": "D", "mixed": "s"}
 VARIANT_DX = {"no_nes": -0.2, "nes": 0.2}  # speed offsets [m/s] so that the variants do not overlap
 
 
+def _legend_above(ax: Any, handles: Sequence[Any] | None = None, labels: Sequence[str] | None = None) -> None:
+    """Legend in one row above the axes (right-aligned), where it covers no data."""
+    if handles is None:
+        handles, labels = ax.get_legend_handles_labels()
+    ax.legend(handles, labels, fontsize=8, loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=max(1, len(handles)),
+              frameon=False, borderaxespad=0.1)
+
+
 def plot_sws_bifurcation(diag: BifurcationDiagram, path: str | Path,
                          recording_points: Table | None = None, title: str = "") -> Path:
     """Single-wheel bifurcation diagram (Fig. 4a / 7a): steady amplitude A_θ (Eq. 24) vs speed.
@@ -187,16 +195,16 @@ def plot_time_histories(histories: Sequence[SwsHistory], path: str | Path, t_max
         m = slice(None) if t_max is None else h.t <= t_max
         ax.plot(h.t[m], h.theta[m], color="tab:blue", lw=0.7, label="θ [rad]")
         ax.set_ylabel("θ [rad]")
-        ax.set_title(h.label, fontsize=9)
+        ax.set_title(h.label, fontsize=9, loc="left")
         if h.nes:
             ax2 = ax.twinx()
             ax2.plot(h.t[m], h.stroke[m] * 1e3, color="tab:red", lw=0.6, alpha=0.7, label="e_y [mm]")
             ax2.set_ylabel("NES stroke e_y [mm]", color="tab:red")
             l1, n1 = ax.get_legend_handles_labels()
             l2, n2 = ax2.get_legend_handles_labels()
-            ax.legend(l1 + l2, n1 + n2, fontsize=7, loc="upper right")
+            _legend_above(ax, l1 + l2, n1 + n2)
         else:
-            ax.legend(fontsize=7, loc="upper right")
+            _legend_above(ax)
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("time t [s]")
     return _save(fig, path)
@@ -212,11 +220,15 @@ def plot_dynamics(histories: Sequence[SwsHistory | VehicleHistory], path: str | 
     for row, h in zip(axes, histories, strict=True):
         sl = h.after(t_transient)
         t, th, rate = h.t[sl], h.theta[sl], h.rate[sl]
-        row[0].plot(h.t, h.theta, lw=0.6, color="tab:blue", label="θ")
-        row[0].axvspan(h.t[0], t_transient, color="0.9", label="transient (discarded)")
+        row[0].plot(h.t, h.theta, lw=0.6, color="tab:blue")
+        row[0].axvspan(h.t[0], t_transient, color="0.9")
         row[0].set_xlabel("time t [s]")
         row[0].set_ylabel("θ [rad]")
-        row[0].set_title(h.label, fontsize=8)
+        row[0].set_title(f"{h.label}\n(grey: transient, discarded)", fontsize=9)
+        row[1].set_title("amplitude spectrum |Θ(f)|", fontsize=9)
+        row[2].set_title("Poincaré: θ' = 0 return map" if poincare == "section"
+                         else "Poincaré: stroboscopic, once per period", fontsize=9)
+        row[3].set_title("phase plane (after the transient)", fontsize=9)
         dt = float(h.t[1] - h.t[0]) if h.t.size > 1 else 1.0
         f, X = spectrum(th, dt)
         row[1].semilogy(f, np.maximum(X, 1e-12), lw=0.8, color="tab:purple", label="|Θ(f)|")
@@ -240,7 +252,6 @@ def plot_dynamics(histories: Sequence[SwsHistory | VehicleHistory], path: str | 
         row[3].set_ylabel("θ' [rad/s]")
         for ax in row:
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=7, loc="upper right")
     return _save(fig, path)
 
 
@@ -270,7 +281,7 @@ def plot_energy(pairs: Mapping[str, tuple[SwsHistory, SwsHistory]], path: str | 
         ax.set_title(f"{name}: dissipation and input", fontsize=9)
         for ax in axes[:, j]:
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=7)
+            ax.legend(fontsize=8)
     return _save(fig, path)
 
 
@@ -297,7 +308,7 @@ def plot_nes_grid(grid: NesGrid, path: str | Path) -> Path:
         ax.plot([3.9, 12.0], [556e6, 556e6], "wo", mec="k", ms=6, label="paper Sect. 3.3 (ω_s² 556e6)")
         ax.set_xlabel("ζ_s = C_NES/m_s [1/s]")
         ax.set_ylabel("ω_s² = K_NES/m_s [1/(m s)²]")
-        ax.legend(fontsize=6, loc="lower right")
+        ax.legend(fontsize=8, loc="lower right")
     return _save(fig, path)
 
 
@@ -318,7 +329,7 @@ def plot_robustness(rob: Robustness, path: str | Path) -> Path:
         ax.set_xlabel(f"{'δζ_s' if p == 'delta_zeta_s' else 'δk_s'} [{unit}]")
         ax.set_ylabel(f"ε at u = {rob.speed:g} m/s [-] (ε < 1e-4 drawn at 1e-4)")
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=8)
     axes[0].set_title("(a) damping uncertainty", fontsize=9)
     axes[1].set_title("(b) stiffness uncertainty", fontsize=9)
     return _save(fig, path)
@@ -407,8 +418,12 @@ def plot_vehicle_path(histories: Sequence[VehicleHistory], path: str | Path) -> 
     """Fig. 15f: lateral position Y against the travelled X, with and without NES, plus the
     steer angles of the front and rear left wheels."""
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), dpi=100)
+    extra = iter(("tab:orange", "tab:green", "tab:purple", "tab:brown"))
+    used: set[str] = set()
     for h in histories:
         c = COLORS["nes" if h.nes else "no_nes"]
+        c = next(extra, c) if c in used else c  # a second run of the same variant gets its own colour
+        used.add(c)
         axes[0].plot(h.X, h.Y * 1e3, color=c, lw=0.8, label=h.label)
         axes[1].plot(h.t, h.signals["theta_FL"], color=c, lw=0.5, label=f"FL, {h.label}")
         axes[1].plot(h.t, h.signals["theta_RL"], color=c, lw=0.5, ls="--", alpha=0.7, label=f"RL, {h.label}")
@@ -419,7 +434,7 @@ def plot_vehicle_path(histories: Sequence[VehicleHistory], path: str | Path) -> 
     axes[1].set_ylabel("steer angle θ [rad]")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     return _save(fig, path)
 
 
@@ -448,7 +463,7 @@ def plot_recording(data: Mapping[str, Mapping[str, np.ndarray]], segments: Table
     axes[2].set_xlabel("simulation time t [s]")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="upper right", ncol=2)
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     return _save(fig, path)
 
 
@@ -474,6 +489,6 @@ def plot_recording_amplitudes(seg: Table, path: str | Path, diag: BifurcationDia
         ax.set_xlabel("speed u [m/s]")
         ax.set_title(f"wheel {name}", fontsize=9)
         ax.grid(alpha=0.3, which="both")
-    axes[0].set_ylabel("steady amplitude A_θ [rad] (log)")
-    axes[-1].legend(fontsize=6)
+    axes[0].set_ylabel("steady amplitude A_θ [rad] (log; below 1e-5 drawn at 1e-5)")
+    axes[-1].legend(fontsize=8)
     return _save(fig, path)
