@@ -120,3 +120,22 @@ def test_steer_by_wire_parameters_at_the_ends_of_their_ranges(ctx: Context) -> N
         assert node.published > published
     finally:
         node.destroy_node()
+
+
+def test_estimator_counts_losses_not_a_new_input_rate(ctx: Context) -> None:
+    """publish_rate of chassis_sim 200 -> 100 Hz is a new input spacing, not 1 lost sample in 2."""
+    from shimmy_ros.nodes.shimmy_estimator import ShimmyEstimatorNode
+
+    node = ShimmyEstimatorNode(context=ctx)
+    try:
+        ts = [k * 0.005 for k in range(400)]                    # 200 Hz
+        ts += [ts[-1] + k * 0.01 for k in range(1, 200)]        # then 100 Hz
+        for t in ts:
+            node._on_wheels(_wheels(t, 0.0))
+        assert node.missing == 0
+        t0 = ts[-1]
+        for k in (1, 2, 3, 5, 6, 7):                            # one sample lost at 100 Hz
+            node._on_wheels(_wheels(t0 + k * 0.01, 0.0))
+        assert node.missing == 1
+    finally:
+        node.destroy_node()

@@ -111,6 +111,7 @@ class ShimmyEstimatorNode(ParameterNode):
         self.missing = 0
         self._t_last: float | None = None
         self._dt_min = math.inf
+        self._gap: tuple[float, int] | None = None  # (spacing, samples it would miss), not yet counted
         self._next_pub = -math.inf
         self._levels = [0, 0, 0, 0]
         self._compute_s = 0.0
@@ -148,10 +149,16 @@ class ShimmyEstimatorNode(ParameterNode):
                 self._dt_min = math.inf
                 self.get_logger().info(f"wheel-state time went back ({last:.3f} -> {t:.3f} s): window restarted")
             elif dt > 0.0:
+                gap, self._gap = self._gap, None
+                if gap is not None:  # a longer spacing that holds is a new input rate, not a loss
+                    if abs(dt - gap[0]) <= 0.01 * gap[0]:
+                        self._dt_min = dt
+                    else:
+                        self.missing += gap[1]
                 if dt < self._dt_min:
                     self._dt_min = dt
-                elif dt > 1.5 * self._dt_min:
-                    self.missing += int(round(dt / self._dt_min)) - 1
+                elif dt > 1.5 * self._dt_min:  # counted with the next sample (see above)
+                    self._gap = (dt, int(round(dt / self._dt_min)) - 1)
         self._t_last = t
         self.est.add(t, msg.steer_angle)
         self.received += 1
