@@ -56,6 +56,7 @@ P_NESON4 = 33  # 33..36
 P_DREF4 = 37  # 37..40
 N_P_FVM = 41
 DAMPING_LAWS = ("linear", "piecewise_quadratic")
+SPEED_INDEX = P_U  # where the speed u sits in sws_params/fvm_params vectors (continuation in u outside the core)
 
 LEFT_SIGN = np.array([1.0, -1.0, 1.0, -1.0])
 AXLE_X_SIGN = np.array([1.0, 1.0, -1.0, -1.0])  # front +l_f, rear -l_r
