@@ -238,3 +238,12 @@ def test_parameter_derivative_matches_finite_difference(cfg, name, nes) -> None:
         sh._fp(s.sys_id, x, s.p, P_U, s.p.copy(), np.empty(d), np.empty(d), out)
         fd = (s.f(x, 20.0 + 1e-5) - s.f(x, 20.0 - 1e-5)) / 2e-5
         np.testing.assert_allclose(out, fd, rtol=1e-6, atol=1e-8)
+
+
+def test_cli_compare_damping_bad_values_exit_2(capsys) -> None:  # type: ignore[no-untyped-def]
+    from shimmy_ros.cli import main
+
+    assert main(["continuation", "--compare-damping", "0,-5", "--bf-speeds", "none"]) == 2
+    assert "--compare-damping = '0,-5'" in capsys.readouterr().err
+    assert main(["continuation", "--compare-damping", "0", "--e0", "2", "--bf-speeds", "none"]) == 2
+    assert "--e0 = 2.0 is out of range" in capsys.readouterr().err

@@ -41,7 +41,7 @@ from scipy.optimize import brentq
 from shimmy_ros.analysis.errors import AnalysisError
 from shimmy_ros.analysis.tables import Table, write_json
 from shimmy_ros.core.integrate import OK, batch_sws
-from shimmy_ros.core.model import P_U, sws_initial, sws_params
+from shimmy_ros.core.model import SPEED_INDEX, sws_initial, sws_params
 from shimmy_ros.core.params import Config
 from shimmy_ros.core.shooting import SYSTEM_IDS, flow, flow_variational, system_jac, system_rhs
 from shimmy_ros.core.stability import hopf_points
@@ -115,9 +115,9 @@ def sws_system(cfg: Config, nes: bool, u: float = 20.0, step_scale: float = 1.0)
     amp: dict[str, Callable[[np.ndarray], np.ndarray]] = {"steer_angle": lambda o: o[:, 0]}
     if nes:
         amp["nes_stroke"] = lambda o: o[:, 3] - l * o[:, 0]
-        return System("sws5", 5, p, P_U, np.array([0.05, 2.0, 0.05, 0.02, 1.0]), 2.5e-4 * step_scale,
+        return System("sws5", 5, p, SPEED_INDEX, np.array([0.05, 2.0, 0.05, 0.02, 1.0]), 2.5e-4 * step_scale,
                       int(round(400 / step_scale)), 10.0, amp)
-    return System("sws3", 3, p, P_U, np.array([0.05, 2.0, 0.05]), 1e-3 * step_scale, int(round(200 / step_scale)),
+    return System("sws3", 3, p, SPEED_INDEX, np.array([0.05, 2.0, 0.05]), 1e-3 * step_scale, int(round(200 / step_scale)),
                   10.0, amp)
 
 
@@ -661,7 +661,7 @@ def poincare_classify(hist: np.ndarray, dt: float, u: float, theta0: float, tol:
 
 
 def brute_force_attractors(cfg: Config, nes: bool, speeds: Sequence[float], theta0s: Sequence[float],
-                           t_settle: float = 40.0, t_record: float = 3.0, dt: float | None = None) -> list[Attractor]:
+                           t_settle: float = 40.0, t_record: float = 10.0, dt: float | None = None) -> list[Attractor]:
     """Direct runs (batched) at every (speed, θ0), θ'(0) = 0, e_y(0) = 0; the final ``t_record``
     seconds are classified by :func:`poincare_classify`."""
     dt = float(dt or cfg.simulation.dt)

@@ -57,6 +57,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bf-theta0", default="0.001,0.01,0.1",
                    help="initial steer angles of the brute-force diagram [rad]")
     p.add_argument("--bf-time", type=float, default=40.0, help="settling time of each brute-force run [s]")
+    p.add_argument("--compare-damping", metavar="C2_LIST", default=None,
+                   help="instead: the NES damping-law study (docs/global_dynamics.md): the isola with the linear "
+                        "law and with nes.damping_law=piecewise_quadratic for each C_2 of the list [N s/m^3] "
+                        "(0 = linear), same C_NES; writes damping_variants.{png,csv,json}")
+    p.add_argument("--e0", type=float, default=0.003, help="stroke threshold e_0 of --compare-damping [m] "
+                   "(default 3 mm: above the low response's stroke, below the isola's)")
 
 
 def plot(results: dict[str, tuple[list[Branch], list[Attractor]]], path: Path, title: str = "") -> Path:
@@ -126,10 +132,67 @@ def summary(brs: list[Branch]) -> list[dict[str, Any]]:
                          for s in b.special]} for b in brs]
 
 
+def damping_study(cfg: Any, c2s: list[float], e0: float, seeds: list[float], theta0: list[float],
+                  bf_speeds: list[float], bf_time: float, out: Path,
+                  say: Any = print) -> tuple[Table, dict[str, tuple[list[Branch], list[Attractor]]]]:
+    """Isola and attractors per damping law (linear for C_2 = 0, else piecewise quadratic), equal C_NES."""
+    from shimmy_ros.analysis.continuation import branch_extremes, closed_branches
+
+    rows = []
+    results: dict[str, tuple[list[Branch], list[Attractor]]] = {}
+    ref = brute_force_attractors(cfg, False, [20.0], [0.05], t_settle=bf_time)[0]
+    for c2 in c2s:
+        ov: dict[str, Any] = {} if c2 == 0 else {"nes.damping_law": "piecewise_quadratic", "nes.C_2": c2,
+                                                  "nes.e_0": e0}
+        c = cfg.replace(**ov)
+        name = "linear" if c2 == 0 else f"piecewise quadratic C_2 = {c2:g}, e_0 = {e0:g}"
+        say(f"damping: {name}")
+        brs = continue_cycles(c, True, (5.0, 45.0), seeds=seeds, seed_theta0=theta0, from_hopf=False)
+        atts = brute_force_attractors(c, True, bf_speeds, [0.003] + list(theta0), t_settle=bf_time)
+        results[name] = (brs, atts)
+        loops = closed_branches(brs)
+        ext = [branch_extremes(b) for b in loops]
+        hi = [(b.u[i], b.amp_steer_angle[i]) for b in brs for i in range(len(b)) if b.stable[i]
+              and b.amp_steer_angle[i] > 0.01]
+        low20 = [a.amp_steer_angle for a in atts if a.u == 20.0 and a.theta0 == 0.003]
+        high = [a for a in atts if a.theta0 != 0.003 and a.amp_steer_angle > 0.01]
+        rows.append({"law": "linear" if c2 == 0 else "piecewise_quadratic", "C_2": c2,
+                     "e_0": 0.0 if c2 == 0 else e0,
+                     "n_closed": len(loops), "u_is_min": min((e[0] for e in ext), default=float("nan")),
+                     "u_is_max": max((e[1] for e in ext), default=float("nan")),
+                     "max_amp_closed": max((float(np.max(b.amp_steer_angle)) for b in loops), default=float("nan")),
+                     "stable_high_u_min": min((h[0] for h in hi), default=float("nan")),
+                     "stable_high_u_max": max((h[0] for h in hi), default=float("nan")),
+                     "epsilon_low_20": (low20[0] / ref.amp_steer_angle) if low20 else float("nan"),
+                     "high_periodic": sum(a.kind == "periodic" for a in high),
+                     "high_quasi_periodic": sum(a.kind == "quasi-periodic" for a in high)})
+    tab = Table.from_rows(rows, {"C_2": "N s/m^3", "e_0": "m", "u_is_min": "m/s", "u_is_max": "m/s",
+                                 "max_amp_closed": "rad", "stable_high_u_min": "m/s", "stable_high_u_max": "m/s"})
+    tab.to_csv(out / "damping_variants.csv")
+    plot(results, out / "damping_variants.png")
+    write_outputs([b for v in results.values() for b in v[0]], out, "damping_variants",
+                  {"table": tab.to_dict(), "variants": list(results)})
+    return tab, results
+
+
 def main(args: argparse.Namespace) -> int:
     import time
 
     cfg = load_cfg(args)
+    if args.compare_damping is not None:
+        c2s = _floats(args.compare_damping, "--compare-damping")
+        if any(c < 0 or not math.isfinite(c) for c in c2s) or not c2s:
+            raise ContinuationError(f"--compare-damping = {args.compare_damping!r}: "
+                                    "need C_2 values >= 0 N s/m^3")
+        if not (math.isfinite(args.e0) and 0 <= args.e0 <= 1):
+            raise ContinuationError(f"--e0 = {args.e0!r} is out of range: allowed [0, 1] m")
+        seeds_d = [16.0, 24.0, 28.0] if args.seeds in ("auto", "none") else _floats(args.seeds, "--seeds")
+        bf = [] if args.bf_speeds == "none" else _floats(args.bf_speeds, "--bf-speeds")
+        tab, _ = damping_study(cfg, c2s, args.e0, seeds_d, [0.1, 0.3], bf, args.bf_time, Path(args.out),
+                               say=(lambda m: None) if args.json else print)
+        emit(args, {"table": tab.to_dict(), "png": str(Path(args.out) / "damping_variants.png")},
+             "\n".join(", ".join(f"{k} = {v}" for k, v in r.items()) for r in tab.rows()))
+        return 0
     for name in ("u_min", "u_max", "ds", "ds_max", "bf_time"):
         v = getattr(args, name)
         if not math.isfinite(v):
