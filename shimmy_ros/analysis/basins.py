@@ -157,9 +157,9 @@ def basin_section(cfg: Config, section: str = "theta_rate", speed: float = 20.0,
 
 
 def plot_section(sec: BasinSection, path: str | Path) -> Path:
-    from shimmy_ros.analysis.nes_optimise import _plt, _save
+    from shimmy_ros.analysis.nes_optimise import pyplot, save_figure
 
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 5.6), constrained_layout=True)
     from matplotlib.colors import ListedColormap
 
@@ -181,7 +181,7 @@ def plot_section(sec: BasinSection, path: str | Path) -> Path:
                  f"{sec.high.shape[0]} × {sec.high.shape[1]}, dt = {sec.rule.dt * 1e3:g} ms, "
                  f"t_end {sec.rule.t_end:g} s{chk}", fontsize=9)
     ax.legend(fontsize=7, loc="upper right", framealpha=0.85)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 # ---------------------------------------------------------------------------------------------

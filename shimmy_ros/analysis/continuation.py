@@ -117,8 +117,8 @@ def sws_system(cfg: Config, nes: bool, u: float = 20.0, step_scale: float = 1.0)
         amp["nes_stroke"] = lambda o: o[:, 3] - l * o[:, 0]
         return System("sws5", 5, p, SPEED_INDEX, np.array([0.05, 2.0, 0.05, 0.02, 1.0]), 2.5e-4 * step_scale,
                       int(round(400 / step_scale)), 10.0, amp)
-    return System("sws3", 3, p, SPEED_INDEX, np.array([0.05, 2.0, 0.05]), 1e-3 * step_scale, int(round(200 / step_scale)),
-                  10.0, amp)
+    return System("sws3", 3, p, SPEED_INDEX, np.array([0.05, 2.0, 0.05]), 1e-3 * step_scale,
+                  int(round(200 / step_scale)), 10.0, amp)
 
 
 def bautin_system(omega: float = 1.0, b: float = 1.0) -> System:

@@ -196,7 +196,8 @@ def step_check(cfg: Config, maps: TargetMaps, every: int = 6) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------------------------
-def _plt() -> Any:
+def pyplot() -> Any:
+    """matplotlib.pyplot on the Agg backend (imported only when a figure is drawn)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -205,12 +206,16 @@ def _plt() -> Any:
     return plt
 
 
-def _save(fig: Any, path: str | Path) -> Path:
+def save_figure(fig: Any, path: str | Path) -> Path:
+    """Write ``fig`` as PNG (folders created) and close it."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(p, dpi=100)
-    _plt().close(fig)
+    pyplot().close(fig)
     return p
+
+
+_plt, _save = pyplot, save_figure  # the module's own short names
 
 
 def plot_maps(maps: TargetMaps, path: str | Path, eps_optima: Sequence[dict[str, Any]] = ()) -> Path:
