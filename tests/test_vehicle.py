@@ -144,3 +144,12 @@ def test_initial_state(cfg) -> None:  # type: ignore[no-untyped-def]
     np.testing.assert_allclose(sv.nes_stroke, 0.0, atol=1e-18)
     assert x.shape == (N_FVM,)
     np.testing.assert_array_equal(initial_state(cfg), fvm_initial(cfg))
+
+
+def test_hold_lets_time_pass_with_the_state_frozen(cfg) -> None:  # type: ignore[no-untyped-def]
+    v = VehicleSim(cfg)
+    v.advance(10)
+    x = v.state.copy()
+    v.hold(90)
+    assert v.steps == 100 and v.time == pytest.approx(100 * cfg.simulation.dt)
+    np.testing.assert_array_equal(v.state, x)

@@ -300,6 +300,10 @@ class VehicleSim:
         s.steps += n  # failed twice from the initial state: skip the rest
         return done
 
+    def hold(self, n_steps: int) -> None:
+        """Let ``n_steps · dt`` of simulation time pass with the state frozen (no integration)."""
+        self.stepper.steps += int(n_steps)
+
     def outputs(self) -> tuple[np.ndarray, np.ndarray]:
         """(lateral tyre force on the body F_y,i = −Fmf(α_i) (Eq. 28), NES force F_NES (Eq. 18/25))
         per wheel [N]. Non-finite outputs count as a failure: recovered, then computed again."""

@@ -408,7 +408,7 @@ class ChassisSim(ParameterNode):
         v.set_reference(ref)
         n = max(1, min(self._next_state, self._next_clock) - v.steps)
         if self.validity.held:
-            v.stepper.steps += n  # validity_policy hold: the state is frozen, the time goes on
+            v.hold(n)  # validity_policy hold: the state is frozen, the time goes on
         else:
             self._note_recoveries(v.advance(n))
         states = v.steps >= self._next_state
