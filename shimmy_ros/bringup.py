@@ -55,7 +55,8 @@ def options(args: argparse.Namespace, params: Path | None) -> suite.SuiteOptions
     """The suite options of bringup's command line."""
     return suite.SuiteOptions(
         params_file=None if params is None else str(params), speed=args.speed, fast=args.fast,
-        max_rtf=args.max_rtf, free_running=args.free_running, duration=args.duration, record=args.record is not None,
+        max_rtf=args.max_rtf, free_running=args.free_running, duration=args.duration,
+        record=args.record is not None,
         record_dir=args.record or "", sim_time=args.sim_time, estimator=not args.no_estimator,
         steer_by_wire=not args.no_steer_by_wire, log_level=args.log_level, start_delay=args.start_delay,
         drain=args.drain, stop_timeout=args.stop_timeout)
@@ -76,7 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=(
             "examples:\n"
             "  bringup                                  # real time, config/shimmy.yaml, Ctrl-C to stop\n"
-            "  bringup --fast --duration 30 --record    # 30 s of simulation in lock-step, as fast as the followers, recorded\n"
+            "  bringup --fast --duration 30 --record    # 30 s of simulation in lock-step (as fast as the\n"
+            "                                           # followers), recorded\n"
             "  bringup --fast --free-running            # as fast as possible, followers may lose messages\n"
             "  bringup --speed 25 --params-file my.yaml\n"
             "  bringup --no-steer-by-wire               # drive /steering/command from your own controller\n"
