@@ -108,22 +108,9 @@ def run_tile(fn: str, kwargs: dict[str, Any], numba_threads: int = 0) -> Any:
 
 
 def _progress(total: int, desc: str, enabled: bool) -> Any:
-    if enabled:
-        try:
-            from tqdm import tqdm
+    from shimmy_ros.analysis.progress import progress_bar  # the package's one progress bar
 
-            return tqdm(total=total, desc=desc, unit="tile", leave=False, dynamic_ncols=True)
-        except ImportError:  # pragma: no cover
-            pass
-
-    class _Null:
-        def update(self, n: int = 1) -> None:
-            pass
-
-        def close(self) -> None:
-            pass
-
-    return _Null()
+    return progress_bar(total, desc, enabled, unit="tile")
 
 
 @dataclasses.dataclass
