@@ -163,8 +163,20 @@ class ParameterNode(Node):
     def __init__(self, node_name: str, *, parameter_overrides: Sequence[Parameter] = (),
                  context: Context | None = None, **kwargs: Any) -> None:
         self.parameter_screen: NodeParameters | None = None  # set by NodeParameters
-        super().__init__(node_name, parameter_overrides=list(parameter_overrides), context=context,
-                         automatically_declare_parameters_from_overrides=True, **kwargs)
+        try:
+            super().__init__(node_name, parameter_overrides=list(parameter_overrides), context=context,
+                             automatically_declare_parameters_from_overrides=True, **kwargs)
+            self.overrides_declared = True
+        except ValueError:  # an override without a value (YAML null, empty list): rclpy cannot declare it
+            try:
+                self.destroy_node()  # a half-built node: what it has (publisher, services) ...
+            except Exception:  # noqa: BLE001
+                try:
+                    self.handle.destroy_when_not_in_use()  # ... and at least the rcl node (rosout)
+                except Exception:  # noqa: BLE001, S110
+                    pass
+            super().__init__(node_name, parameter_overrides=list(parameter_overrides), context=context, **kwargs)
+            self.overrides_declared = False  # NodeParameters.declare reads them one by one
 
     def set_parameters(self, parameter_list: list[Parameter[Any]]) -> list[SetParametersResult]:
         screen = self.parameter_screen
@@ -215,6 +227,10 @@ class NodeParameters:
 
         Returns the built object; raises ConfigError with a one-line message on any bad value."""
         node = self.node
+        if not node.overrides_declared:
+            # one by one with dynamic typing: the override (of any type, or none) is taken as it is
+            for k, s in self.specs.items():
+                node.declare_parameter(k, to_ros(s, s.default), ParameterDescriptor(dynamic_typing=True))
         given = [n for n in node.list_parameters([], 0).names if not _is_standard(n)]
         values = dict(self.values)
         for name in given:
