@@ -825,7 +825,7 @@ class ChassisSim(ParameterNode):
                 if rem <= 0.0:
                     break
                 if rem > 1.5e-3:
-                    executor.spin_once(timeout_sec=rem - 1e-3)
+                    executor.spin_once(timeout_sec=min(rem - 1e-3, 0.1))  # signals, changes: within 0.1 s
                 else:
                     time.sleep(rem)
                     break
