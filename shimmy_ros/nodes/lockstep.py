@@ -266,6 +266,35 @@ def recorder_ack(node: Any, topic: str) -> Callable[[bytes], None] | None:
     return written
 
 
+class Drain:
+    """A subscription callback that, after the message the executor handed over, takes up to
+    ``limit`` more already waiting in the same subscription (one executor pass per batch instead
+    of per message: what keeps a follower's CPU per state low in fast mode). Order is kept.
+
+        cb = Drain(self._on_body)
+        cb.sub = self.create_subscription(BodyState, "/chassis/body_state", cb, qos)
+    """
+
+    __slots__ = ("fn", "sub", "limit")
+
+    def __init__(self, fn: Callable[[Any], None], limit: int = 100) -> None:
+        self.fn = fn
+        self.sub: Any = None
+        self.limit = limit
+
+    def __call__(self, msg: Any) -> None:
+        self.fn(msg)
+        sub = self.sub
+        if sub is None:
+            return
+        for _ in range(self.limit):
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is None:
+                return
+            self.fn(taken[0])
+
+
 def take_and_dispatch(sub: Any, limit: int = 1000) -> int:
     """Take the messages waiting in ``sub`` and run its callback on each, as the executor would
     (with the MessageInfo if the callback takes it); returns how many."""

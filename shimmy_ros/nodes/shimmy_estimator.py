@@ -102,7 +102,8 @@ class ShimmyEstimatorNode(ParameterNode):
         # lock-step fast mode: ~/step_ack after each estimate, granting up to the next one
         self.step_ack = lockstep.FollowerAck(self)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS)
-        self.create_subscription(WheelStates, "/chassis/wheel_states", self._on_wheels, INPUT_QOS)
+        wheels = lockstep.Drain(self._on_wheels)  # takes the wheel states already queued in one executor pass
+        wheels.sub = self.create_subscription(WheelStates, "/chassis/wheel_states", wheels, INPUT_QOS)
         self._diag_timer = self.create_timer(self.v["diagnostics_period"], self._diagnostics,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.received = 0

@@ -147,7 +147,8 @@ class SteerByWire(ParameterNode):
         # lock-step fast mode: ~/step_ack after each command, granting up to the next control instant
         self.step_ack = lockstep.FollowerAck(self)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS)
-        self.create_subscription(BodyState, "/chassis/body_state", self._on_body, INPUT_QOS)
+        body = lockstep.Drain(self._on_body)  # takes the body states already queued in one executor pass
+        body.sub = self.create_subscription(BodyState, "/chassis/body_state", body, INPUT_QOS)
         self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, QOS)
         self.create_subscription(ShimmyEstimate, "/shimmy/estimate", self._on_estimate, QOS)
         self._diag_timer = self.create_timer(self.v["diagnostics_period"], self._diagnostics,
