@@ -634,8 +634,9 @@ class Attractor:
 def poincare_classify(hist: np.ndarray, dt: float, u: float, theta0: float, tol: float = 2e-3,
                       max_k: int = 6, a_eq: float = 1e-5) -> Attractor:
     """Periodic (period-k, k ≤ ``max_k``: the section values repeat after k returns within ``tol``
-    relative) vs quasi-periodic (they fill a band, going up and down) vs transient (they drift
-    monotonically: not settled) from the section θ' = 0, θ' decreasing, of a history ``hist``."""
+    relative) vs quasi-periodic (they fill a band, going up and down at least three times) vs
+    transient (they drift, at most two turns: not settled) from the section θ' = 0, θ' decreasing,
+    of a history ``hist``."""
     th, thd = hist[:, 0], hist[:, 1]
     amp = float(np.max(np.abs(th))) if th.size else 0.0
     if amp < a_eq:
@@ -656,12 +657,14 @@ def poincare_classify(hist: np.ndarray, dt: float, u: float, theta0: float, tol:
             return Attractor(u, theta0, "periodic", int(idx.size), spread, period, amp, k, xs[-1 - k].copy())
     dv = np.diff(vals)
     turns = int(np.sum(dv[1:] * dv[:-1] < 0))
-    kind = "quasi-periodic" if turns >= 0.2 * dv.size else "transient"  # a monotone drift is no attractor
+    # an envelope going up and down (at least one and a half modulation cycles) is an attractor;
+    # a monotone drift (decay or growth, at most one turn) is a run not yet settled
+    kind = "quasi-periodic" if turns >= 3 else "transient"
     return Attractor(u, theta0, kind, int(idx.size), spread, float(np.mean(np.diff(ts))), amp, 0, xs[-1].copy())
 
 
 def brute_force_attractors(cfg: Config, nes: bool, speeds: Sequence[float], theta0s: Sequence[float],
-                           t_settle: float = 40.0, t_record: float = 10.0, dt: float | None = None) -> list[Attractor]:
+                           t_settle: float = 40.0, t_record: float = 20.0, dt: float | None = None) -> list[Attractor]:
     """Direct runs (batched) at every (speed, θ0), θ'(0) = 0, e_y(0) = 0; the final ``t_record``
     seconds are classified by :func:`poincare_classify`."""
     dt = float(dt or cfg.simulation.dt)

@@ -57,6 +57,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bf-theta0", default="0.001,0.01,0.1",
                    help="initial steer angles of the brute-force diagram [rad]")
     p.add_argument("--bf-time", type=float, default=40.0, help="settling time of each brute-force run [s]")
+    p.add_argument("--bf-record", type=float, default=20.0, help="recorded time of each brute-force run, "
+                   "classified by its Poincaré section [s] (a slowly modulated response needs >= 2 modulation periods)")
     p.add_argument("--compare-damping", metavar="C2_LIST", default=None,
                    help="instead: the NES damping-law study (docs/global_dynamics.md): the isola with the linear "
                         "law and with nes.damping_law=piecewise_quadratic for each C_2 of the list [N s/m^3] "
@@ -193,12 +195,13 @@ def main(args: argparse.Namespace) -> int:
         emit(args, {"table": tab.to_dict(), "png": str(Path(args.out) / "damping_variants.png")},
              "\n".join(", ".join(f"{k} = {v}" for k, v in r.items()) for r in tab.rows()))
         return 0
-    for name in ("u_min", "u_max", "ds", "ds_max", "bf_time"):
+    for name in ("u_min", "u_max", "ds", "ds_max", "bf_time", "bf_record"):
         v = getattr(args, name)
         if not math.isfinite(v):
             raise ContinuationError(f"--{name.replace('_', '-')} = {v!r} is not a finite number")
-    if args.bf_time <= 0:
-        raise ContinuationError(f"--bf-time = {args.bf_time!r} is out of range: allowed > 0 s")
+    if args.bf_time <= 0 or args.bf_record <= 0:
+        raise ContinuationError(f"--bf-time = {args.bf_time!r}, --bf-record = {args.bf_record!r}: "
+                                "allowed > 0 s")
     seeds: Any = "auto" if args.seeds == "auto" else (None if args.seeds == "none" else _floats(args.seeds, "--seeds"))
     theta0 = _floats(args.seed_theta0, "--seed-theta0")
     bf_speeds = [] if args.bf_speeds == "none" else _floats(args.bf_speeds, "--bf-speeds")
@@ -224,7 +227,8 @@ def main(args: argparse.Namespace) -> int:
         t_cont = time.perf_counter() - t0
         say(f"[{m}] brute-force diagram: {len(bf_speeds)} speeds x {len(bf_theta0)} theta0")
         t0 = time.perf_counter()
-        atts = brute_force_attractors(cfg, nes, bf_speeds, bf_theta0, t_settle=args.bf_time) if bf_speeds else []
+        atts = brute_force_attractors(cfg, nes, bf_speeds, bf_theta0, t_settle=args.bf_time,
+                                      t_record=args.bf_record) if bf_speeds else []
         t_bf = time.perf_counter() - t0
         results[m] = (brs, atts)
         files = write_outputs(brs, out, f"continuation_{m}", {"model": m, "config_source": cfg.source})
