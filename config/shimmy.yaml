@@ -20,6 +20,8 @@ chassis_sim:
     wait_timeout: 10.0  # longest such wait, wall clock; then start anyway [s]
     world_frame: "world"  # frame_id of pose and body_state
     body_frame: "base_link"  # frame_id of twist, wheel and NES states
+    validity_policy: "continue"  # on SLIDING/INVALID state: 'continue' (report), 'hold' (freeze until ~/reset), 'reset_after'
+    validity_reset_delay: 2.0  # reset_after: simulation time in SLIDING/INVALID before the reset [s]
     # --- model (shimmy_ros.core.params.SCHEMA) -------------------------------------------------
     wheel:
       m_w: 30.0  # unsprung wheel mass m_w [kg]
@@ -71,7 +73,11 @@ shimmy_estimator:
     shimmy_amplitude: 0.02  # SHIMMY alarm at this amplitude [rad]
     hysteresis: 0.8  # an alarm clears below this fraction of its threshold
     trend_threshold: 0.05  # |d ln(peak)/dt| below this: steady [1/s]
+    frequency_min: 1.0  # plausible band of an oscillation: below (or < 2 cycles per window) = none [Hz]
+    frequency_max: 30.0  # upper end of the plausible band [Hz]
+    alarm_dwell: 1.0  # an alarm is lowered only after this long below its release level (data time) [s]
     diagnostics_period: 1.0  # wall clock [s]
+    body_frame: "base_link"  # frame_id of /shimmy/estimate
 
 steer_by_wire:
   ros__parameters:
@@ -88,6 +94,9 @@ steer_by_wire:
     ackermann: true  # split each axle's angle to left/right by Ackermann geometry
     max_steer: 0.2  # clamp of every wheel reference (<= chassis_sim steer_limit) [rad]
     max_yaw_rate: 0.5  # clamp of the yaw-rate demand [rad/s]
+    friction:  # friction limit of the demand: u |r_d| <= fraction * mu * g
+      mu: 0.503941  # must match the chassis' tyre.mu (times the Magic Formula peak factor, 1 here)
+      fraction: 0.8  # share of mu g the demanded lateral acceleration may use
     min_speed: 1.0  # the law uses at least this speed [m/s]
     lane:
       lookahead_time: 1.0  # look-ahead time T_la [s]
@@ -105,3 +114,4 @@ steer_by_wire:
     cmd_vel_timeout: 1.0  # /cmd_vel older than this (body-state time) = zero demand [s]
     estimate_timeout: 1.0  # /shimmy/estimate older than this is ignored [s]
     diagnostics_period: 1.0  # wall clock [s]
+    body_frame: "base_link"  # frame_id of /steering/command
