@@ -225,3 +225,17 @@ def test_estimator_on_a_slide_signal_reports_no_shimmy() -> None:
             levels.append([lv for _, lv in out])
     lv = np.array(levels)
     assert np.all(np.count_nonzero(np.diff(lv, axis=0), axis=0) <= 2)
+
+
+def test_lane_keeping_uses_the_wrapped_heading_error() -> None:
+    """BodyState.heading is wrapped to (−π, π]: the lane-keeping law gives the same demand for ψ and
+    ψ ± 2π (and the shorter way round near ±π)."""
+    from shimmy_ros.core.steering import lane_keeping_yaw_rate
+
+    p = SteeringLawParams(mode="lane_keeping")
+    for psi in (0.1, -0.3, 3.0):
+        r = lane_keeping_yaw_rate(0.2, psi, 20.0, p)
+        assert lane_keeping_yaw_rate(0.2, psi + 2 * math.pi, 20.0, p) == pytest.approx(r)
+        assert lane_keeping_yaw_rate(0.2, psi - 4 * math.pi, 20.0, p) == pytest.approx(r)
+    assert lane_keeping_yaw_rate(0.0, math.pi - 0.01, 20.0, p) < 0.0 < lane_keeping_yaw_rate(0.0, -math.pi + 0.01,
+                                                                                               20.0, p)
