@@ -9,6 +9,7 @@ and returned (no timing is asserted).
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -82,17 +83,19 @@ def _handlers_installed(pid: int) -> bool:
 
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs /proc (Linux)")
 def test_signal_at_any_moment_exits_0(env: dict[str, str], tmp_path: Path) -> None:
-    """SIGINT or SIGTERM at fixed-seed moments from 0 to 4 s after the handlers are installed (at
-    ``import shimmy_ros.nodes``: then rclpy and numba load, the node is built, it runs),
-    sometimes followed by a second signal while finishing. The interpreter's own start-up before
+    """SIGINT or SIGTERM once the handlers are installed (at ``import shimmy_ros.nodes``; then
+    rclpy and numba load, the node is built, it runs), and once the node runs, sometimes followed
+    by a second signal while finishing; with SHIMMY_LONG_TESTS=1 also at six fixed-seed moments
+    from 0 to 4 s. The interpreter's own start-up before
     that import (a few ms) is the only moment no Python code can catch a signal."""
-    rng = np.random.default_rng(20261216)
-    runs: list[tuple[float | None, int, bool]] = [
-        (float(d), int(sig), bool(twice)) for d, sig, twice in
-        zip(rng.uniform(0.0, 4.0, 3), rng.choice([signal.SIGINT, signal.SIGTERM], 3), rng.integers(0, 2, 3),
-            strict=True)]
-    runs[0] = (0.0, signal.SIGTERM, False)   # as soon as the handlers are there: before rclpy is imported
-    runs += [(0.0, signal.SIGINT, True), (None, signal.SIGTERM, True)]  # None: once the node runs
+    # as soon as the handlers are there (before rclpy is imported), twice, and once the node runs (None)
+    runs: list[tuple[float | None, int, bool]] = [(0.0, signal.SIGTERM, False), (0.0, signal.SIGINT, True),
+                                                  (None, signal.SIGTERM, True)]
+    if os.environ.get("SHIMMY_LONG_TESTS") == "1":  # and at random moments of the start-up
+        rng = np.random.default_rng(20261216)
+        runs += [(float(d), int(sig), bool(twice)) for d, sig, twice in
+                 zip(rng.uniform(0.0, 4.0, 6), rng.choice([signal.SIGINT, signal.SIGTERM], 6), rng.integers(0, 2, 6),
+                     strict=True)]
     for k, (delay, sig, twice) in enumerate(runs):
         log = tmp_path / f"run{k}.log"
         with open(log, "wb") as fh:
