@@ -92,6 +92,9 @@ def test_without_the_limit_the_same_demand_slides_and_is_detected() -> None:
     assert np.any(s >= Validity.SLIDING) and t_slide < 1.5
     assert np.any(s == Validity.INVALID)
     assert t[np.argmax(s >= Validity.NEAR_LIMIT)] < t_slide  # warned first
+    print(f"\nreproduction without the friction limit: NEAR_LIMIT at {t[np.argmax(s >= 1)]:.3f} s, SLIDING at "
+          f"{t_slide:.3f} s, INVALID at {t[np.argmax(s >= 3)]:.3f} s; with it: max |beta| "
+          f"{np.max(np.abs(_closed_loop(0.5, 6.0, 10.0, SteeringLawParams())[0][:, 3])):.3f} rad")
     # no flapping: the status only goes up during the slide
     assert np.all(np.diff(s) >= 0)
 
