@@ -22,6 +22,7 @@ time per message, the price of each choice:
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import re
 import signal
@@ -152,12 +153,73 @@ def run_rate(rate: float, duration: float, out: Path, env: dict[str, str], varia
     }
 
 
+class _Clock:
+    """Stands in for the writer's ``time`` module: ``monotonic()`` follows the message stamps."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def strftime(self, *a: object) -> str:
+        return time.strftime(*a)  # type: ignore[arg-type]
+
+    def localtime(self, *a: object) -> time.struct_time:
+        return time.localtime(*a)  # type: ignore[arg-type]
+
+    def time(self) -> float:
+        return time.time()
+
+
+def writer_cost(n: int = 50_000, rate: float = 1000.0, repeat: int = 3) -> list[tuple[str, float, int]]:
+    """BagWriter alone (no ROS): CPU per message of 300-byte messages stamped as if they came at
+    ``rate`` msg/s, for chunks by size only and for several ``chunk_interval`` values. The
+    intervals are simulated by advancing the writer's clock (time.monotonic) with the stamps, so
+    the number of chunks is the one a real run at that rate gets. Best of ``repeat``."""
+    out = []
+    data = bytes(300)
+    for label, interval in (("size only (768 KiB)", 0.0), ("chunk_interval 1 s", 1.0),
+                            ("chunk_interval 0.1 s", 0.1), ("chunk_interval 0.01 s", 0.01)):
+        best = math.inf
+        for _ in range(repeat):
+            us, chunks = _write_once(n, rate, interval, data)
+            best = min(best, us)
+        out.append((label, best, chunks))
+    return out
+
+
+def _write_once(n: int, rate: float, interval: float, data: bytes) -> tuple[float, int]:
+    import unittest.mock
+
+    from mcap.reader import make_reader
+
+    from shimmy_ros.recording.writer import BagWriter
+
+    with tempfile.TemporaryDirectory(prefix="bench_writer_") as tmp:
+        clock = _Clock()
+        with unittest.mock.patch("shimmy_ros.recording.writer.time", clock):
+            w = BagWriter(tmp, "w", chunk_interval=interval)
+            w.add_topic("/bench", "std_msgs/msg/String", schema="string data\n")
+            t0 = time.process_time()
+            for i in range(n):
+                clock.now = i / rate
+                w.write("/bench", data, i * 1000)
+            w.close()
+            cpu = time.process_time() - t0
+        with open(w.files[0], "rb") as f:
+            summary = make_reader(f).get_summary()
+            chunks = summary.statistics.chunk_count if summary and summary.statistics else 0
+    return 1e6 * cpu / n, chunks
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rates", type=float, nargs="+", default=[2000, 5000, 8000], help="msg/s to try")
     p.add_argument("--duration", type=float, default=5.0, help="seconds of publishing per rate")
     p.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "57")))
     p.add_argument("--keep", metavar="DIR", help="keep bags and logs in DIR (default: a temporary folder)")
+    p.add_argument("--writer-only", action="store_true", help="only the BagWriter cost of chunk_interval (no ROS)")
     p.add_argument("--compare", action="store_true",
                    help="run each rate with the default, size-only and public-API recorder configurations")
     p.add_argument("--publish", action="store_true", help=argparse.SUPPRESS)
@@ -165,6 +227,13 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.publish:
         return publish(args.rate, args.duration, wait=30.0)
+    rows = writer_cost()
+    base = rows[0][1]
+    print("BagWriter alone, 50,000 messages of 300 bytes at 1,000 msg/s (CPU per message, best of 3; no ROS):")
+    for label, us, chunks in rows:
+        print(f"  {label:<22} {us:6.2f} us/msg  {chunks:5d} chunks  ({100 * (us / base - 1):+.1f} % vs size only)")
+    if args.writer_only:
+        return 0
 
     env = dict(
         os.environ, ROS_DOMAIN_ID=str(args.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1"

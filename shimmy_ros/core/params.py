@@ -110,6 +110,11 @@ def _yaml_problem(err: yaml.YAMLError) -> str:
     return _one_line(str(err))
 
 
+def _where(ev: yaml.Event) -> str:
+    mark = ev.start_mark
+    return f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+
+
 def _check_events(text: str) -> None:
     """Refuse nesting deeper than MAX_NESTING and an alias of a node that contains it (a recursive
     alias) before the recursive composer sees the document (it would raise RecursionError)."""
@@ -120,16 +125,12 @@ def _check_events(text: str) -> None:
             depth += 1
             open_anchors.append(ev.anchor)
             if depth > MAX_NESTING:
-                raise yaml.YAMLError(
-                    f"line {ev.start_mark.line + 1}, column {ev.start_mark.column + 1}: nesting deeper than "
-                    f"{MAX_NESTING} levels")
+                raise yaml.YAMLError(f"{_where(ev)}nesting deeper than {MAX_NESTING} levels")
         elif isinstance(ev, yaml.CollectionEndEvent):
             depth -= 1
             open_anchors.pop()
         elif isinstance(ev, yaml.AliasEvent) and ev.anchor in open_anchors:
-            raise yaml.YAMLError(
-                f"line {ev.start_mark.line + 1}, column {ev.start_mark.column + 1}: recursive alias *{ev.anchor} "
-                "(refers to a node that contains it)")
+            raise yaml.YAMLError(f"{_where(ev)}recursive alias *{ev.anchor} (refers to a node that contains it)")
 
 
 def _check_tree(data: Any) -> None:

@@ -137,7 +137,8 @@ def build_config(values: Mapping[str, Any]) -> RecorderConfig:
             raise ConfigError(f"exclude: {pattern!r} is not a valid regular expression ({err})") from None
     if not values.get("output_dir", _D.output_dir):
         raise ConfigError("output_dir = '' must not be empty")
-    return RecorderConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+    fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    return RecorderConfig(**fields)
 
 
 def qos_from_rclpy(q: QoSProfile) -> QosProfile:
@@ -238,6 +239,11 @@ class _TopicCallback:
         sub = self.sub
         if sub is None or not self.drain:
             return
+        # Subscription.handle.take_message is what rclpy's executor itself calls; rclpy has no
+        # public "take" (Kilted). Its price is measured (benchmarks/bench_recorder.py --compare,
+        # WheelStates at 2,000 msg/s, three runs): with the public API only (drain_batch 0: one
+        # executor wait-set cycle per message) the recorder needed 820-2,730 us of CPU per message
+        # instead of 140-400 us and lost 39-85 % of the messages; with the drain, zero loss.
         for _ in range(self.drain):
             with sub.handle:
                 taken = sub.handle.take_message(sub.msg_type, True)
