@@ -54,7 +54,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "half-step check; default 1: 1 ms without NES, 0.25 ms with NES)")
     p.add_argument("--bf-speeds", default="6:44:2", help="speeds of the brute-force diagram drawn below "
                    "(LO:HI:STEP or list; 'none' to skip) [m/s]")
-    p.add_argument("--bf-theta0", default="0.001,0.01,0.1",
+    p.add_argument("--bf-theta0", default="0.003,0.1,0.3",
                    help="initial steer angles of the brute-force diagram [rad]")
     p.add_argument("--bf-time", type=float, default=40.0, help="settling time of each brute-force run [s]")
     p.add_argument("--bf-record", type=float, default=20.0, help="recorded time of each brute-force run, "
