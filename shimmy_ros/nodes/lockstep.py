@@ -388,7 +388,7 @@ class AckHub:
                 import time
 
                 self.dead_since = time.monotonic()
-                self.log("warn", f"lock-step: follower {f.label} lost its liveliness (process gone?): "
+                self.log("warn", f"follower {f.label} lost its liveliness (process gone?): "
                                  "continuing without it")
 
     def take(self) -> int:
