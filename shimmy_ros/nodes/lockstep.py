@@ -39,7 +39,7 @@ LEASE = 1.0  # s: liveliness lease of the ack publishers (a dead follower is not
 ACK_TOPIC = "~/step_ack"
 ACK_TYPE = "shimmy_msgs/msg/StepAck"
 RECORDER_SYNC_TOPIC = "/chassis/wheel_states"  # the recorder acks the messages of this topic
-RECORDER_WINDOW = 0.1  # s of simulation time the simulation may run ahead of the recorder
+RECORDER_WINDOW = 0.25  # s of simulation time the simulation may run ahead of the recorder
 DEAD_FLUSH = 1.0  # s: end-of-run flush once a follower is known dead (its reader never acks)
 
 
