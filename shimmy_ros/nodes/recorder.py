@@ -16,9 +16,14 @@ The work is done by :class:`shimmy_ros.recording.writer.BagWriter` (ROS-free). T
   the recorder's own status messages are recorded too, like any other publisher's; the counts in a
   status message are those at the moment it is built.
 
-SIGINT and SIGTERM set a flag (rclpy's own signal handlers are not installed, so no exception can
-interrupt a write half-way); the spin loop then ends, the bag is finished with plain file I/O,
-the counts are logged and a final summary line is printed on stdout. Single-threaded executor;
+Life cycle, signals and exit status: :mod:`shimmy_ros.nodes.lifecycle` (handlers installed at
+``import shimmy_ros.nodes``, before rclpy). A signal at any moment ends it with a finished bag:
+during the start-up the node is still built (the bag created) and closed at once, empty; in the
+loop the loop ends; while finishing it is only counted (exit 0). The bag is finished with plain
+file I/O, the counts are logged and a final summary line is printed on stdout. A chunk is written
+when it reaches ``chunk_size`` or when its first message is ``chunk_interval`` (1 s) old, so a
+SIGKILL loses at most about that much (``shimmy recover`` repairs the file). Parameters:
+:mod:`shimmy_ros.nodes.parameters` (a bad value: one line, exit 2). Single-threaded executor;
 each topic's callback also takes up to ``drain_batch`` messages already queued (see
 :class:`_TopicCallback`), which is what lets one Python thread keep up with >= 8k msg/s.
 """
@@ -28,6 +33,7 @@ from __future__ import annotations
 import argparse
 import functools
 import importlib
+import os
 import re
 import sys
 from collections.abc import Mapping, Sequence
@@ -598,8 +604,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     """The recorder process (life cycle, exit status: :mod:`shimmy_ros.nodes.lifecycle`). A signal
     at any moment after the interpreter started leaves a finished bag: before the node exists
     the start-up completes (the bag is created) and the bag is closed empty."""
-    return run_node(NODE_NAME, argv, build_parser(), lambda a: Recorder(parameter_overrides=_overrides(a)),
-                    _loop, start_when_stopped=True)
+    rc = run_node(NODE_NAME, argv, build_parser(), lambda a: Recorder(parameter_overrides=_overrides(a)),
+                  _loop, start_when_stopped=True)
+    if argv is None:  # the process's own main (console script, python -m)
+        # The bag is finished and fsync'ed and rclpy is shut down: end the process now instead of in
+        # the interpreter's teardown, which was seen to hang once in ~40 runs stopped by a signal
+        # right after start-up (DDS participant destruction; cause not found). A stop must end it.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    return rc
 
 
 if __name__ == "__main__":
