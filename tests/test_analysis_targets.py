@@ -167,7 +167,7 @@ def test_cli_bad_grid_exits_2(capsys, tmp_path) -> None:  # type: ignore[no-unty
 def test_basin_section_is_point_symmetric_and_has_both_attractors() -> None:
     # the SWS with NES is odd (Fmf and F_NES odd): x0 -> -x0 gives -x(t), the same class
     sec = basin_section(CFG, "theta_rate", 20.0, n=5, box=((-0.03, 0.03), (-0.6, 0.6)),
-                        rule=TargetRule(t_end=6.0, window=2.0), rows_per_tile=5)
+                        rule=TargetRule(t_end=6.0, window=2.0), rows_per_tile=5, boundary_rule=RULE)
     h = sec.high
     np.testing.assert_array_equal(h, h[::-1, ::-1])
     assert 0.0 < sec.low_fraction < 1.0

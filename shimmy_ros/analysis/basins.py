@@ -111,9 +111,10 @@ class BasinSection:
 def basin_section(cfg: Config, section: str = "theta_rate", speed: float = 20.0, n: int = 200,
                   box: tuple[tuple[float, float], tuple[float, float]] | None = None,
                   rule: TargetRule | None = None, engine: SweepEngine | None = None, rows_per_tile: int = 4,
-                  check_every: int = 0) -> BasinSection:
+                  check_every: int = 0, boundary_rule: TargetRule | None = None) -> BasinSection:
     """The ``n × n`` section ``section`` at ``speed`` for the configuration's NES; ``check_every`` > 0
-    recomputes every ``check_every``-th cell (both directions) at half the step."""
+    recomputes every ``check_every``-th cell (both directions) at half the step. The 1-D boundary
+    (A_s, A_BOA) uses ``boundary_rule`` (default: the maps' rule at the section's step)."""
     if section not in SECTIONS:
         raise AnalysisError(f"section {section!r} is not one of {tuple(SECTIONS)}")
     if n < 2:
@@ -125,7 +126,8 @@ def basin_section(cfg: Config, section: str = "theta_rate", speed: float = 20.0,
     engine = engine or SweepEngine(serial=True, progress=False)
     m_s = cfg.nes.m_s
     w2, zs = cfg.nes.K_NES / m_s, cfg.nes.C_NES / m_s
-    tr = compute_targets(cfg, [w2], [zs], speed, TargetRule(dt=rule.dt), which=("A_s", "A_dis", "A_BOA"))
+    tr = compute_targets(cfg, [w2], [zs], speed, boundary_rule or TargetRule(dt=rule.dt),
+                         which=("A_s", "A_dis", "A_BOA"))
     A_s = float(tr.values["A_s"][0])
     low = bool(tr.flags["low_exists"][0])
     thr = max(rule.a_floor, rule.gap * A_s) if low else rule.a_floor
