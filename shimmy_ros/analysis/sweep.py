@@ -108,9 +108,10 @@ def run_tile(fn: str, kwargs: dict[str, Any], numba_threads: int = 0) -> Any:
 
 
 def _progress(total: int, desc: str, enabled: bool) -> Any:
-    from shimmy_ros.analysis.progress import progress_bar  # the package's one progress bar
+    """The package's progress bar (tqdm on stderr when it is a terminal; off with ``enabled=False``)."""
+    from shimmy_ros.analysis.progress import progress_bar
 
-    return progress_bar(total, desc, enabled, unit="tile")
+    return progress_bar(total, desc, None if enabled else False, unit="tile")
 
 
 @dataclasses.dataclass
