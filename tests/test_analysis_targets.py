@@ -187,3 +187,14 @@ def test_nes_study_grid_on_the_engine_equals_the_plain_grid() -> None:
     np.testing.assert_array_equal(plain.kind, tiled.kind)
     with pytest.raises(SweepError, match="NES grid is empty"):
         nes_grid(CFG, [], ZS, 20.0, (1e-3,), rule, progress=False)
+
+
+def test_boa_curve_at_every_speed() -> None:
+    from shimmy_ros.analysis.targets import boa_curve
+
+    rows = boa_curve(CFG, [8.0, 20.0], RULE)
+    slow, mid = rows
+    # 8 m/s: below the Hopf band, everything decays: the low response (rest) attracts the whole
+    # θ range tried (censored at theta_high); 20 m/s: a finite basin between A_s and the high LCO
+    assert slow["low_exists"] and slow["boa_censored"] and slow["A_BOA"] == RULE.theta_high
+    assert mid["low_exists"] and not mid["boa_censored"] and mid["A_s"] < mid["A_BOA"] < mid["A_high"]

@@ -33,6 +33,7 @@ from shimmy_ros.analysis.targets import (
     TARGET_UNITS,
     TARGETS,
     TargetRule,
+    boa_curve,
     compute_targets,
     critical_uncertainty,
     minimise_epsilon,
@@ -299,6 +300,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="Nelder-Mead starts 'omega_s,zeta_s;...' for the ε minimisation")
     p.add_argument("--robust-speeds", default=",".join(f"{u:g}" for u in DEFAULT_ROBUST_SPEEDS),
                    help="speeds [m/s] of the critical δk_s, δζ_s bisection")
+    p.add_argument("--boa-speeds", default="14,16,18,20,22,24,26,28",
+                   help="speeds [m/s] of A_s / A_BOA / A_dis for the configuration's NES ('' : none)")
     p.add_argument("--no-refine", action="store_true", help="do not refine the grid optima")
     p.add_argument("--refine-evals", type=int, default=24, help="Nelder-Mead evaluations per refined optimum")
     p.add_argument("--no-step-check", action="store_true", help="skip the half-step check")
@@ -364,8 +367,13 @@ def main(a: argparse.Namespace) -> int:
     data["epsilon_minimisation"] = [e.to_dict() for e in eps]
     data["robustness"] = rob
     data["isola_check"] = [] if a.no_continuation else isola_check(cfg, a.speed, rule)
+    boa_speeds = [float(x) for x in a.boa_speeds.split(",") if x.strip()]
+    data["boa_curve"] = boa_curve(cfg, boa_speeds, rule) if boa_speeds else []
     files = [write_json(out / "nes_optimise.json", data), maps.table().to_csv(out / "nes_targets.csv"),
              Table.from_rows(rob, {"speed": "m/s"}).to_csv(out / "robustness_critical.csv") if rob else None,
+             Table.from_rows(data["boa_curve"], {"speed": "m/s", "A_s": "rad", "A_BOA": "rad", "A_dis": "rad",
+                                                 "A_high": "rad"}).to_csv(out / "boa_vs_speed.csv")
+             if data["boa_curve"] else None,
              plot_maps(maps, out / "nes_targets.png", data["epsilon_minimisation"]),
              plot_robustness_bisection(rob, out / "robustness_critical.png") if rob else None]
     summary = summary_text(data)
@@ -423,6 +431,9 @@ def summary_text(data: dict[str, Any]) -> str:
                      f"brute force {r['bruteforce'][0]:.2f}–{r['bruteforce'][1]:.2f} m/s, continuation folds "
                      f"{r['continuation'][0]:.2f}–{r['continuation'][1]:.2f} m/s; ε = {r['epsilon']:.3f}, "
                      f"A_BOA = {r['A_BOA']:.4g} rad")
+    if data.get("boa_curve"):
+        lines.append("  A_BOA vs speed (configuration's NES): " + ", ".join(
+            f"{r['speed']:g}: {r['A_BOA']:.4g}" for r in data["boa_curve"]) + " rad")
     for r in data.get("robustness", []):
         lines.append(f"  critical {r['parameter']} at u = {r['speed']:g}: {r['critical']:.4g} "
                      f"(bracket {r['last_good']:.4g} .. {r['first_bad']:.4g})")

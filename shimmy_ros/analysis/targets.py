@@ -215,7 +215,11 @@ def compute_targets(cfg: Config, omega_s2: Sequence[float] | np.ndarray, zeta_s:
     A_s = st.amplitude[:n].copy()
     A_s[st.status[:n] != OK] = np.nan
     eps = A_s / a_ref if a_ref > 0 else np.full(n, np.nan)
-    low_exists = np.isfinite(eps) & (eps < rule.eps_good)
+    # without an LCO to compare with (a_ref = 0: below/above the Hopf band) the rest is the low response
+    if a_ref > 0:
+        low_exists = np.isfinite(eps) & (eps < rule.eps_good)
+    else:
+        low_exists = np.nan_to_num(A_s, nan=1.0) < rule.a_floor
     thr = np.where(low_exists, np.maximum(rule.a_floor, rule.gap * np.nan_to_num(A_s)), rule.a_floor)
     hi_run = Steady(st.amplitude[n:], st.a1[n:], st.a2[n:], st.status[n:], st.max_stroke[n:], st.final[n:])
     high_at_d = is_high(hi_run, thr, rule) & low_exists
@@ -298,6 +302,24 @@ def isola_range_bruteforce(cfgs: Sequence[Config], thr: np.ndarray, rule: Target
             (u_min if kind == "min" else u_max)[idx] = hi_b[s:s + idx.size]
             s += idx.size
     return u_min, u_max, c_lo, c_hi
+
+
+def boa_curve(cfg: Config, speeds: Sequence[float], rule: TargetRule | None = None) -> list[dict[str, Any]]:
+    """A_s, A_BOA (S-1..S-3) and A_dis of the configuration's NES at every speed (Sect. 3.2.3: "a point
+    of the boundary … for each speed u value", the red dotted line of Fig. 7a)."""
+    rule = rule or TargetRule()
+    if len(speeds) == 0:
+        raise AnalysisError("speeds is empty: give at least one speed [m/s]")
+    m_s = cfg.nes.m_s
+    w2, zs = cfg.nes.K_NES / m_s, cfg.nes.C_NES / m_s
+    rows = []
+    for u in speeds:
+        r = compute_targets(cfg, [w2], [zs], float(u), rule, which=("A_s", "A_dis", "A_BOA"))
+        rows.append({"speed": float(u), **{k: float(r.values[k][0]) for k in ("A_s", "A_BOA", "A_dis", "A_high",
+                                                                              "epsilon")},
+                     "low_exists": bool(r.flags["low_exists"][0]), "boa_censored": bool(r.flags["boa_censored"][0]),
+                     "dt": rule.dt})
+    return rows
 
 
 def isola_range_continuation(cfg: Config) -> tuple[float, float] | None:
