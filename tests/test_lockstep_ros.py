@@ -156,7 +156,7 @@ def test_realtime_and_lockstep_give_the_same_trajectory(start_ros_python, tmp_pa
 
 @pytest.mark.timeout(600)
 def test_sigkilled_follower_does_not_hold_the_simulation(start_ros_python, tmp_path: Path) -> None:
-    duration = 30.0  # at most 5x real time: >= 6 s of wall time, the estimator is killed after 1 s
+    duration = 15.0  # at most 5x real time: >= 3 s of wall time, the estimator is killed after 1 s
     rec, out, procs = run_suite(start_ros_python, tmp_path / "bag", fast=True, duration=duration,
                                 kill="shimmy_estimator", extra=("-p", "max_real_time_factor:=5.0"))
     assert procs["shimmy_estimator"].proc.returncode == -signal.SIGKILL
