@@ -45,6 +45,8 @@ def test_report_files_and_figures(report) -> None:  # type: ignore[no-untyped-de
         assert f"({f.name})" in report.path.read_text()
     for name in ("bifurcation_sws.csv", "bifurcation_fvm.json", "nes_grid.csv", "robustness.json", "report.json"):
         assert (report.path.parent / name).exists()
+    md = report.path.read_text()
+    assert "## Global dynamics: limit-cycle continuation" in md and "## NES design against the global dynamics" in md
 
 
 def test_report_numbers_are_computed(report) -> None:  # type: ignore[no-untyped-def]
@@ -73,3 +75,41 @@ def test_report_changes_with_the_configuration(tmp_path: Path) -> None:
     md = rep.path.read_text()
     assert "**Not** the default least-squares calibration" in md
     assert f"{hopf_points(cfg, 'sws')[0].speed:.2f} m/s" in md
+
+
+def test_report_global_dynamics_sections(tmp_path: Path) -> None:
+    """The continuation and NES-design sections: filled from (tiny) outputs of `shimmy continuation`,
+    and naming the commands that make them where those are missing."""
+    from shimmy_ros.analysis.continuation import Attractor, Branch, SpecialPoint, write_outputs
+    from shimmy_ros.analysis.continuation_cmd import attractor_table
+    from shimmy_ros.analysis.report import _global_sections
+
+    missing = "\n".join(_global_sections({"continuation": tmp_path / "c", "nes_optimise": tmp_path / "n",
+                                          "basins": tmp_path / "b"}))
+    assert "## Global dynamics: limit-cycle continuation" in missing and "## NES design" in missing
+    for cmd in ("shimmy continuation", "shimmy nes-optimise", "shimmy basins"):
+        assert cmd in missing, cmd
+    # a tiny closed branch (isola) with two folds and a Hopf-born branch with l1 and an NS point
+    u = np.array([15.0, 18.0, 22.0, 18.0, 15.0])
+    mu = np.ones((5, 3), dtype=complex)
+    iso = Branch("sws_nes", "seed@16", u, np.full(5, 0.17), np.array([0.05, 0.06, 0.07, 0.08, 0.05]),
+                 np.full(5, 1e-3), mu, np.array([False, False, True, True, True]), np.zeros((5, 3)),
+                 [SpecialPoint("fold", 14.7112, 0.17, 0.06, [1, 1], 0), SpecialPoint("fold", 22.1953, 0.17, 0.07,
+                                                                                   [1, 1], 2)],
+                 closed=True)
+    low = Branch("sws_nes", "hopf@13.5", np.array([13.5, 20.0]), np.full(2, 0.16), np.array([1e-4, 3e-3]),
+                 np.full(2, 1e-4), mu[:2], np.array([True, False]), np.zeros((2, 3)),
+                 [SpecialPoint("hopf", 13.5152, 0.16, 0.0, [1, 1], 0, {"l1": -0.249, "criticality": "supercritical"}),
+                  SpecialPoint("NS", 14.929, 0.16, 1e-3, [1, 1], 0, {"angle_rad": 0.416})], ends=("hopf", "hopf"))
+    c = tmp_path / "c"
+    write_outputs([low, iso], c, "continuation_sws_nes")
+    attractor_table([Attractor(20.0, 1e-3, "quasi-periodic", 40, 0.3, 0.16, 0.003, 0, np.zeros(5)),
+                     Attractor(20.0, 0.1, "periodic", 40, 0.0, 0.17, 0.07, 1, np.zeros(5))]
+                    ).to_csv(c / "attractors_sws_nes.csv")
+    md = "\n".join(_global_sections({"continuation": c, "nes_optimise": tmp_path / "n", "basins": tmp_path / "b"}))
+    assert "fold 14.7112" in md and "fold 22.1953" in md and "yes (isola)" in md
+    assert "hopf 13.5152 (l1 = -0.249, supercritical)" in md and "NS 14.9290" in md
+    assert "15.00–22.00" in md  # stable part of the isola, from the points (not the whole range)
+    assert "**quasi-periodic** at 20 m/s" in md and "**periodic** at 20 m/s" in md
+    assert "14 / 33 m/s" in md  # the paper's numbers beside ours
+    assert "No continuation results" not in md

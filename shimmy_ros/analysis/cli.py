@@ -203,6 +203,12 @@ def _report_arguments(p: argparse.ArgumentParser) -> None:
     add_output_arguments(p, "out/report")
     p.add_argument("--experiment", metavar="DIR", help="results folder of `shimmy run-experiment` (out/<name>)")
     p.add_argument("--quick", action="store_true", help="coarse grids (a few seconds; for checks)")
+    p.add_argument("--continuation-dir", default="out/continuation", metavar="DIR",
+                   help="outputs of `shimmy continuation` (default out/continuation)")
+    p.add_argument("--nes-optimise-dir", default="out/nes_optimise", metavar="DIR",
+                   help="outputs of `shimmy nes-optimise` (default out/nes_optimise)")
+    p.add_argument("--basins-dir", default="out/basins", metavar="DIR",
+                   help="outputs of `shimmy basins` (default out/basins)")
 
 
 def _report(a: argparse.Namespace) -> int:
@@ -212,7 +218,8 @@ def _report(a: argparse.Namespace) -> int:
     if exp is None and Path("out/demo/summary.json").exists():
         exp = "out/demo"
     rep = build_report(load_cfg(a), a.out, ReportSettings.quick() if a.quick else None, exp,
-                       progress=show_progress(a))
+                       progress=show_progress(a), continuation_dir=a.continuation_dir,
+                       nes_optimise_dir=a.nes_optimise_dir, basins_dir=a.basins_dir)
     emit(a, {"report": str(rep.path), "seconds": rep.seconds, "numbers": rep.numbers},
           f"report written to {rep.path} ({len(rep.figures)} figures, {rep.seconds:.0f} s)")
     return 0

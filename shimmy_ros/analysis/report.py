@@ -246,8 +246,14 @@ def _experiment_section(exp_dir: Path | None) -> tuple[list[str], dict[str, Any]
 
 
 def build_report(cfg: Config, out_dir: str | Path = "out/report", settings: ReportSettings | None = None,
-                 experiment_dir: str | Path | None = None, progress: bool = True) -> Report:
-    """Compute everything, draw the figures and write ``report.md`` and ``report.json`` to ``out_dir``."""
+                 experiment_dir: str | Path | None = None, progress: bool = True,
+                 continuation_dir: str | Path | None = None, nes_optimise_dir: str | Path | None = None,
+                 basins_dir: str | Path | None = None) -> Report:
+    """Compute everything, draw the figures and write ``report.md`` and ``report.json`` to ``out_dir``.
+
+    The global-dynamics sections are read from the outputs of ``shimmy continuation``,
+    ``shimmy nes-optimise`` and ``shimmy basins`` (default folders ``out/continuation``,
+    ``out/nes_optimise``, ``out/basins``); a missing one is named with the command that writes it."""
     t0 = time.monotonic()
     st = settings or ReportSettings()
     out = Path(out_dir)
@@ -288,6 +294,9 @@ def build_report(cfg: Config, out_dir: str | Path = "out/report", settings: Repo
     exp_lines, exp_summary = _experiment_section(Path(experiment_dir) if experiment_dir else None)
     num["experiment"] = exp_summary
     lines = _markdown(cfg, num, st, figs, out)
+    lines += _global_sections({"continuation": Path(continuation_dir) if continuation_dir else None,
+                               "nes_optimise": Path(nes_optimise_dir) if nes_optimise_dir else None,
+                               "basins": Path(basins_dir) if basins_dir else None})
     lines += exp_lines
     dt = time.monotonic() - t0
     lines += [f"_Built in {dt:.0f} s by `shimmy report` (shimmy_ros.analysis.report); configuration: "
@@ -495,6 +504,111 @@ def _section_vehicle(n: dict[str, Any]) -> list[str]:
     return L
 
 
+CONTINUATION_MODELS = {"sws": "SWS without NES", "sws_nes": "SWS with NES"}
+
+
+def _stable_ranges(points: dict[str, Any]) -> list[tuple[float, float]]:
+    """Speed ranges of the consecutive stable points of one branch."""
+    u = np.asarray(points["u"], dtype=float)
+    s = np.asarray(points["stable"], dtype=bool)
+    out: list[tuple[float, float]] = []
+    i = 0
+    while i < u.size:
+        if s[i]:
+            j = i
+            while j + 1 < u.size and s[j + 1]:
+                j += 1
+            out.append((float(min(u[i], u[j])), float(max(u[i], u[j]))))
+            i = j + 1
+        else:
+            i += 1
+    return out
+
+
+def _attractor_kinds(csv_path: Path) -> dict[str, list[float]]:
+    """Speeds of the brute-force attractors by kind (periodic / quasi-periodic / ...)."""
+    import csv
+
+    kinds: dict[str, list[float]] = {}
+    with open(csv_path, newline="") as f:
+        for raw in csv.DictReader(f):
+            row = {k.split(" [")[0]: v for k, v in raw.items()}  # header cells are "name [unit]"
+            kinds.setdefault(row["kind"], []).append(float(row["u"]))
+    return {k: sorted(set(v)) for k, v in kinds.items()}
+
+
+def _section_continuation(continuation_dir: Path | None) -> list[str]:
+    """Periodic-orbit continuation (issue §1): branches, exact folds / NS / PD, first Lyapunov
+    coefficients, periodic vs quasi-periodic attractors, read from the outputs of
+    ``shimmy continuation``. Nothing is computed here: a full run takes minutes (the NES model), so
+    where the outputs are missing the section names the command that writes them."""
+    d = continuation_dir if continuation_dir is not None else Path("out/continuation")
+    L = ["## Global dynamics: limit-cycle continuation (Sect. 3.2, Fig. 4a, 7a, 9)", ""]
+    found = [m for m in CONTINUATION_MODELS if (d / f"continuation_{m}.json").exists()]
+    if not found:
+        return L + [f"*No continuation results in `{d}/`: run `shimmy continuation --out {d}` (then "
+                    f"`shimmy report --continuation-dir {d}`).*", ""]
+    L += [f"Pseudo-arclength continuation by shooting (`shimmy continuation`, outputs in `{d}/`); special points "
+          "located by a root solve on the arclength (exact to the solve, not to a grid); l1: first Lyapunov "
+          "coefficient at a Hopf point (< 0 supercritical). Paper: Hopf speeds "
+          f"{PAPER['hopf_speeds'][0]:g} / {PAPER['hopf_speeds'][1]:g} m/s (Sect. 2.3); the paper gives no "
+          "exact fold / Neimark–Sacker speeds (its Fig. 7a, 9 are brute force).", "",
+          "| model | branch | points | u range [m/s] | closed | stable parts [m/s] | max \\|θ\\| [rad] | "
+          "special points (exact u [m/s]) |", "|---|---|---|---|---|---|---|---|"]
+    for m in found:
+        data = json.loads((d / f"continuation_{m}.json").read_text())
+        for b in data.get("branches", []):
+            pts = b["points"]["columns"] if "columns" in b["points"] else b["points"]
+            amp = np.asarray(pts["amp_steer_angle"], dtype=float)
+            st = _stable_ranges(pts)
+            sp = []
+            for s in b.get("special", []):
+                t = f"{s['type']} {s['u']:.4f}"
+                if s.get("l1") is not None:
+                    t += f" (l1 = {s['l1']:.3g}, {s.get('criticality', '')})"
+                if s["type"] == "NS" and s.get("angle_rad") is not None:
+                    t += f" (angle {s['angle_rad']:.3f} rad)"
+                sp.append(t)
+            L.append(f"| {CONTINUATION_MODELS[m]} | {b['origin']} | {amp.size} | {b['u_range'][0]:.3f}–"
+                     f"{b['u_range'][1]:.3f} | {'yes (isola)' if b['closed'] else 'no, ends ' + '/'.join(b['ends'])}"
+                     f" | {', '.join(f'{a:.2f}–{c:.2f}' for a, c in st) or 'none'} | "
+                     f"{_f(float(np.nanmax(amp)) if amp.size else None, '.4f')} | {'; '.join(sp) or '—'} |")
+    L.append("")
+    for m in found:
+        a = d / f"attractors_{m}.csv"
+        if a.exists():
+            k = _attractor_kinds(a)
+            L.append(f"- Brute-force attractors of the {CONTINUATION_MODELS[m]} (Poincaré section θ' = 0): "
+                     + "; ".join(f"**{kind}** at {', '.join(f'{u:g}' for u in us)} m/s"
+                                 for kind, us in sorted(k.items()))
+                     + (". Quasi-periodic = the modulated response born at a Neimark–Sacker point (paper: Case I, "
+                        "u = 20 m/s, low response modulated)." if "quasi-periodic" in k else "."))
+        else:
+            L.append(f"- No attractor classification for {CONTINUATION_MODELS[m]} (`{a.name}` missing: run "
+                     "`shimmy continuation` without `--bf-speeds none`).")
+    png = d / "continuation.png"
+    if png.exists():
+        L += ["", f"![continuation.png]({png.resolve()})"]
+    return L + [""]
+
+
+def _section_nes_design(nes_optimise_dir: Path | None, basins_dir: Path | None) -> list[str]:
+    """The NES design against the global dynamics (issue §2), from the outputs of
+    ``shimmy nes-optimise`` and ``shimmy basins`` (:func:`shimmy_ros.analysis.nes_optimise.report_section`;
+    it names the command where they are missing)."""
+    from shimmy_ros.analysis.nes_optimise import report_section
+
+    sec = report_section(results_dir=nes_optimise_dir or Path("out/nes_optimise"),
+                         basins_dir=basins_dir or Path("out/basins"))
+    L = [f"## {sec['title']}", "", sec["markdown"], ""]
+    if not any((Path(basins_dir or "out/basins")).glob("basin_*.json")):
+        L += [f"*No basin sections in `{basins_dir or 'out/basins'}/`: run `shimmy basins --out "
+              f"{basins_dir or 'out/basins'}`.*", ""]
+    for f in sec["figures"]:
+        L += [f"![{Path(f).name}]({Path(f).resolve()})", ""]
+    return L
+
+
 def _section_figures(figs: list[Path], out: Path) -> list[str]:
     """The figures with their captions."""
     L: list[str] = []
@@ -521,3 +635,9 @@ def _markdown(cfg: Config, n: dict[str, Any], st: ReportSettings, figs: list[Pat
     """The report's Markdown lines, one function per section."""
     return (_section_title() + _section_calibration(n) + _section_hopf(n) + _section_limit_cycles(n, st)
             + _section_nes_grid(n) + _section_robustness(n) + _section_vehicle(n) + _section_figures(figs, out))
+
+
+def _global_sections(dirs: dict[str, Path | None]) -> list[str]:
+    """The global-dynamics sections (continuation, NES design, basins) from the commands' outputs."""
+    return (_section_continuation(dirs.get("continuation"))
+            + _section_nes_design(dirs.get("nes_optimise"), dirs.get("basins")))
