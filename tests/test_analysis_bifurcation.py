@@ -123,3 +123,29 @@ def test_vehicle_diagram_front_and_rear() -> None:
     assert r["amp_v_y"][no] > 0.01 and r["amp_yaw_rate"][no] > 0.01
     nes = int(np.nonzero(r["variant"] == "nes")[0][0])
     assert r["amp_stroke_FL"][nes] > r["amp_stroke_RL"][nes] > 0  # front NES works harder (Sect. 4.2)
+
+
+def test_diagram_on_dask_equals_serial(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """`shimmy bifurcation` on the tile engine: a 2-worker LocalCluster gives the numbers of the
+    in-process loop (tiny diagram, short rule with one extension so that the chain steps, the
+    extensions and the IC batches all differ in length); a resumed run recomputes no tile."""
+    from shimmy_ros.analysis.bifurcation import ChainSpec, sws_bifurcation
+    from shimmy_ros.analysis.sweep import SweepEngine
+
+    cfg = default_config()
+    rule = SteadyStateRule(t_end=6.0, t_step=4.0, window=2.0, t_extend=2.0, max_extend=1)
+    kw = {"speeds": (16.0, 20.0, 26.0), "theta0s": (1e-3, 0.1), "strokes": (0.0,),
+          "chains": (ChainSpec("up", 1e-3, 0.0, 1e-4), ChainSpec("down", 0.1, 0.0, 0.1)), "rule": rule,
+          "progress": False}
+    ref = sws_bifurcation(cfg, **kw)
+    eng = SweepEngine(workers=2, progress=False, cache_dir=tmp_path)
+    dask = sws_bifurcation(cfg, engine=eng, **kw)
+    assert eng.stats == {"computed": 2 * 2 + 3, "cached": 0}
+    assert len(dask.runs) == len(ref.runs) == 3 * (2 * 2 + 2 + 2 * 1)
+    for k in ref.runs.keys():
+        assert np.array_equal(dask.runs[k], ref.runs[k]), k
+    assert np.array_equal(dask.clusters["amplitude"], ref.clusters["amplitude"])
+    again = SweepEngine(serial=True, progress=False, cache_dir=tmp_path, resume=True)
+    res = sws_bifurcation(cfg, engine=again, **kw)
+    assert again.stats == {"computed": 0, "cached": 7}
+    assert np.array_equal(res.runs["amplitude"], ref.runs["amplitude"])

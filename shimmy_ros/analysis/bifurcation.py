@@ -217,12 +217,18 @@ def sws_bifurcation(cfg: Config, speeds: FloatSeq = DEFAULT_SPEEDS,
                     theta0s: FloatSeq = DEFAULT_THETA0, strokes: FloatSeq = DEFAULT_STROKES,
                     variants: Sequence[str] = VARIANTS, chains: Sequence[ChainSpec] = DEFAULT_CHAINS,
                     rule: SteadyStateRule | None = None, cluster_gap: float = 2.0, link_factor: float = 2.5,
-                    basin_iterations: int = 0, progress: bool = True) -> BifurcationDiagram:
+                    basin_iterations: int = 0, progress: bool = True, engine: Any = None) -> BifurcationDiagram:
     """Bifurcation diagram of the single wheel with and without NES (Eq. 1, 6, 17-18; amplitude by
     Eq. 24) over ``speeds`` [m/s] from an IC set (``theta0s`` × ``strokes``) and continuation chains.
 
     ``basin_iterations`` > 0 adds :func:`basin_boundary` for the NES variant at the speeds where two
-    oscillating solutions coexist (that many bisection steps)."""
+    oscillating solutions coexist (that many bisection steps).
+
+    ``engine`` (a :class:`shimmy_ros.analysis.sweep.SweepEngine`): the runs go to the tile engine
+    (Dask or serial, cached per tile) — one tile per (variant, chain) (:func:`chain_tile`, a chain is
+    sequential in the speed) and one per speed for the IC set (:func:`ic_tile`); the rows are put
+    back in the order of the in-process loop, so the diagram has identical numbers. The basin
+    boundary (a few batched bisection steps) runs in this process."""
     rule = rule or SteadyStateRule()
     for v in variants:
         if v not in VARIANTS:
@@ -240,8 +246,10 @@ def sws_bifurcation(cfg: Config, speeds: FloatSeq = DEFAULT_SPEEDS,
     # chain state: (variant, chain) -> state
     chain_state: dict[tuple[str, int], np.ndarray] = {}
     rows: list[dict[str, Any]] = []
-    bar = progress_bar(n, "SWS bifurcation", progress)
-    for k in range(n):
+    if engine is not None:
+        rows = _rows_on_engine(engine, cfg, us, theta0s, strokes, variants, chains, rule)
+    bar = progress_bar(0 if engine is not None else n, "SWS bifurcation", progress and engine is None)
+    for k in range(n if engine is None else 0):
         X: list[np.ndarray] = []
         P: list[np.ndarray] = []
         meta: list[dict[str, Any]] = []
@@ -286,16 +294,9 @@ def sws_bifurcation(cfg: Config, speeds: FloatSeq = DEFAULT_SPEEDS,
         for st, cls, idx in results.values():
             for j, i in enumerate(idx):
                 m = meta[i]
-                kind, trend, conv = cls[j]
+                kind = cls[j][0]
                 a = float(st.amplitude[j])
-                rows.append({"variant": m["variant"], "source": m["source"], "chain": m["chain"],
-                             "speed": m["speed"], "theta0": m["theta0"], "stroke0": m["stroke0"],
-                             "kicked": m["kicked"], "amplitude": a, "amplitude_1": float(st.a1[j]),
-                             "amplitude_2": float(st.a2[j]), "max_steer_angle": float(st.max_steer[j]),
-                             "modulation": float(st.max_steer[j] / a - 1.0) if a > 0 else 0.0,
-                             "max_stroke": float(st.max_stroke[j]), "frequency": float(st.frequency[j]),
-                             "n_peaks": int(st.n_peaks[j]), "status": int(st.status[j]), "trend": trend,
-                             "kind": kind, "converged": conv, "t_sim": float(st.t_sim[j])})
+                rows.append(_run_row(m, st, cls, j))
                 if i < n_chain:  # carry the state over (a diverged chain restarts at rest)
                     x_end = st.final[j] if st.status[j] == OK else sws_initial(0.0, 0.0, 0.0, l)
                     chain_state[m["_key"]] = _with_amplitude(x_end, 0.0 if kind == "equilibrium" else a)
@@ -316,6 +317,98 @@ def sws_bifurcation(cfg: Config, speeds: FloatSeq = DEFAULT_SPEEDS,
         if co:
             diag.basin = basin_boundary(cfg, co, n_iter=basin_iterations, rule=rule, progress=progress)
     return diag
+
+
+def _run_row(m: dict[str, Any], st: RunStats, cls: list[tuple[str, str, bool]], j: int) -> dict[str, Any]:
+    """One row of the diagram's run table from run ``j`` of a :func:`settle` batch."""
+    kind, trend, conv = cls[j]
+    a = float(st.amplitude[j])
+    return {"variant": m["variant"], "source": m["source"], "chain": m["chain"],
+            "speed": m["speed"], "theta0": m["theta0"], "stroke0": m["stroke0"],
+            "kicked": m["kicked"], "amplitude": a, "amplitude_1": float(st.a1[j]),
+            "amplitude_2": float(st.a2[j]), "max_steer_angle": float(st.max_steer[j]),
+            "modulation": float(st.max_steer[j] / a - 1.0) if a > 0 else 0.0,
+            "max_stroke": float(st.max_stroke[j]), "frequency": float(st.frequency[j]),
+            "n_peaks": int(st.n_peaks[j]), "status": int(st.status[j]), "trend": trend,
+            "kind": kind, "converged": conv, "t_sim": float(st.t_sim[j])}
+
+
+def chain_tile(cfg: Config, speeds: list[float], variant: str, chain: ChainSpec,
+               rule: SteadyStateRule) -> list[dict[str, Any]]:
+    """One continuation chain of :func:`sws_bifurcation` over the sorted ``speeds`` (a tile of the
+    sweep engine): row ``k`` is its step ``k`` (speed ``speeds[k]`` up, ``speeds[n-1-k]`` down), with
+    the run's duration in ``"_t"``."""
+    us = np.asarray(speeds, dtype=float)
+    n = us.size
+    nes = variant == "nes"
+    l = cfg.nes.l
+    dt = rule.step(cfg)
+    limit = cfg.simulation.divergence_limit
+    state: np.ndarray | None = None
+    out: list[dict[str, Any]] = []
+    for k in range(n):
+        u = float(us[k] if chain.direction == "up" else us[n - 1 - k])
+        kicked = False
+        if state is None:
+            x = sws_initial(chain.theta0, 0.0, chain.stroke0 if nes else 0.0, l)
+            t_run = rule.t_end
+        else:
+            x = state[:N_SWS].copy()
+            if _at_rest(state, rule) and chain.rest_kick:
+                x[0] += chain.rest_kick
+                x[3] += l * chain.rest_kick
+                kicked = True
+            t_run = rule.t_step
+        st, cls = settle(x[None, :], sws_params(cfg, u, nes)[None, :], float(t_run), rule, dt, limit)
+        m = {"variant": variant, "source": chain.direction, "chain": chain.label, "speed": u,
+             "theta0": chain.theta0, "stroke0": chain.stroke0 if nes else 0.0, "kicked": kicked}
+        out.append({**_run_row(m, st, cls, 0), "_t": float(t_run)})
+        x_end = st.final[0] if st.status[0] == OK else sws_initial(0.0, 0.0, 0.0, l)
+        state = _with_amplitude(x_end, 0.0 if cls[0][0] == "equilibrium" else float(st.amplitude[0]))
+    return out
+
+
+def ic_tile(cfg: Config, speed: float, theta0s: list[float], strokes: list[float], variants: list[str],
+            rule: SteadyStateRule) -> list[dict[str, Any]]:
+    """The fresh initial-condition runs of :func:`sws_bifurcation` at one speed (a tile), batched."""
+    l = cfg.nes.l
+    X, P, meta = [], [], []
+    for v in variants:
+        nes = v == "nes"
+        for th in theta0s:
+            for s in (strokes if nes else [0.0]):
+                X.append(sws_initial(float(th), 0.0, float(s), l))
+                P.append(sws_params(cfg, float(speed), nes))
+                meta.append({"variant": v, "source": "ic", "chain": "", "speed": float(speed),
+                             "theta0": float(th), "stroke0": float(s), "kicked": False})
+    if not X:
+        return []
+    st, cls = settle(np.array(X), np.array(P), rule.t_end, rule, rule.step(cfg), cfg.simulation.divergence_limit)
+    return [_run_row(m, st, cls, j) for j, m in enumerate(meta)]
+
+
+def _rows_on_engine(engine: Any, cfg: Config, us: np.ndarray, theta0s: FloatSeq, strokes: FloatSeq,
+                    variants: Sequence[str], chains: Sequence[ChainSpec], rule: SteadyStateRule
+                    ) -> list[dict[str, Any]]:
+    """The run rows of :func:`sws_bifurcation` computed as tiles on ``engine``, in the in-process
+    loop's order (per speed step: by run duration, then chains before the IC set)."""
+    speeds = [float(u) for u in us]
+    ckeys = [(v, c) for v in variants for c in chains]
+    tiles: list[dict[str, Any]] = [{"cfg": cfg, "speeds": speeds, "variant": v, "chain": c, "rule": rule}
+                                   for v, c in ckeys]
+    fn_chain = "shimmy_ros.analysis.bifurcation:chain_tile"
+    fn_ic = "shimmy_ros.analysis.bifurcation:ic_tile"
+    chain_rows = engine.map(fn_chain, tiles, desc="SWS bifurcation chains") if tiles else []
+    ic_rows = engine.map(fn_ic, [{"cfg": cfg, "speed": u, "theta0s": [float(t) for t in theta0s],
+                                  "strokes": [float(s) for s in strokes], "variants": list(variants),
+                                  "rule": rule} for u in speeds], desc="SWS bifurcation IC set")
+    rows: list[dict[str, Any]] = []
+    for k in range(len(speeds)):
+        step = [(r[k]["_t"], i, r[k]) for i, r in enumerate(chain_rows)]
+        step += [(float(rule.t_end), len(step) + j, r) for j, r in enumerate(ic_rows[k])]
+        for _, _, r in sorted(step, key=lambda e: (e[0], e[1])):
+            rows.append({key: val for key, val in r.items() if key != "_t"})
+    return rows
 
 
 # A chain's carried state holds one extra slot: the window amplitude of its last run (rest test).

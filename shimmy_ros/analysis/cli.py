@@ -58,6 +58,9 @@ def _bifurcation_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", action="store_true", help="also the full vehicle (fewer speeds: --vehicle-speeds)")
     p.add_argument("--vehicle-speeds", default="10:34:2", help="full-vehicle speeds [m/s]")
     p.add_argument("--no-sws", action="store_true", help="skip the single wheel")
+    from shimmy_ros.analysis.nes_optimise import add_engine_arguments
+
+    add_engine_arguments(p)  # --serial / --workers / --scheduler / --resume / --cache (Dask sweep engine)
 
 
 def _bifurcation(a: argparse.Namespace) -> int:
@@ -72,8 +75,12 @@ def _bifurcation(a: argparse.Namespace) -> int:
     summary: dict[str, Any] = {"out": str(out), "files": []}
     lines = []
     if not a.no_sws:
+        from shimmy_ros.analysis.nes_optimise import engine_from_args
+
+        eng = engine_from_args(a, out)
         d = sws_bifurcation(cfg, _range(a.speeds), _logrange(a.theta0), _range(a.strokes), rule=rule,
-                            basin_iterations=a.basin, progress=show_progress(a))
+                            basin_iterations=a.basin, progress=show_progress(a), engine=eng)
+        summary["engine"] = {"describe": eng.describe, **eng.stats}
         files = [d.to_csv(out / "bifurcation_sws.csv"), d.to_json(out / "bifurcation_sws.json"),
                  d.epsilon().to_csv(out / "epsilon_vs_speed.csv"),
                  d.clusters.to_csv(out / "bifurcation_sws_clusters.csv"),
@@ -82,7 +89,8 @@ def _bifurcation(a: argparse.Namespace) -> int:
         summary["files"] += [str(f) for f in files]
         summary["branches"] = [b.to_dict() for b in d.branches]
         summary["hysteresis"] = d.hysteresis("nes") + d.hysteresis("no_nes")
-        lines.append(f"single wheel: {len(d.runs)} runs over {len(np.unique(d.runs['speed']))} speeds")
+        lines.append(f"single wheel: {len(d.runs)} runs over {len(np.unique(d.runs['speed']))} speeds "
+                     f"({eng.describe}; tiles computed {eng.stats['computed']}, from the cache {eng.stats['cached']})")
         for b in d.branches:
             lines.append(f"  branch {b.variant}:{b.id} {b.kind:11} "
                          f"{b.speeds.min():5.1f}–{b.speeds.max():5.1f} m/s, "
