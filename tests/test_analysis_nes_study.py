@@ -41,3 +41,18 @@ def test_nes_grid_epsilon_and_basin_fraction() -> None:
     assert list(g.low_fraction[0]) == [0.0, 0.5]
     assert g.best(0)["zeta_s"] == 9.0
     assert len(g.table()) == 4
+
+
+def test_robustness_on_the_tile_engine_equals_in_process(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from shimmy_ros.analysis.steady_state import SteadyStateRule
+    from shimmy_ros.analysis.sweep import SweepEngine
+
+    rule = SteadyStateRule(t_end=6.0, t_step=4.0, window=2.0, t_extend=2.0, max_extend=1)
+    kw = {"delta_k_s": (0.0, 2500.0), "delta_zeta_s": (-5.0,), "theta0s": (1e-3, 0.05), "rule": rule,
+          "progress": False}
+    ref = robustness(default_config(), **kw)  # type: ignore[arg-type]
+    eng = SweepEngine(serial=True, progress=False, cache_dir=tmp_path)
+    got = robustness(default_config(), engine=eng, **kw)  # type: ignore[arg-type]
+    assert eng.stats["computed"] == 3
+    for k in ref.runs.keys():
+        assert np.array_equal(got.runs[k], ref.runs[k]), k

@@ -143,7 +143,8 @@ def _nes_study(a: argparse.Namespace) -> int:
 
     g = nes_grid(cfg, _logrange(a.omega_s2), _range(a.zeta_s), a.speed, th, progress=show_progress(a),
                  engine=engine_from_args(a, out))
-    r = robustness(cfg, _range(a.delta_k), _range(a.delta_zeta), a.speed, th[:1], progress=show_progress(a))
+    r = robustness(cfg, _range(a.delta_k), _range(a.delta_zeta), a.speed, th[:1], progress=show_progress(a),
+                   engine=engine_from_args(a, out))
     files = [g.to_csv(out / "nes_grid.csv"), g.to_json(out / "nes_grid.json"),
              plots.plot_nes_grid(g, out / "nes_grid.png"), r.to_csv(out / "robustness.csv"),
              r.to_json(out / "robustness.json"), plots.plot_robustness(r, out / "robustness.png")]

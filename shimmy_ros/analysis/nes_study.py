@@ -250,9 +250,12 @@ class Robustness:
 def robustness(cfg: Config, delta_k_s: FloatSeq = DEFAULT_DELTA_K,
                delta_zeta_s: FloatSeq = DEFAULT_DELTA_ZETA, speed: float = 20.0,
                theta0s: FloatSeq = (1e-3,), rule: SteadyStateRule | None = None,
-               progress: bool = True) -> Robustness:
+               progress: bool = True, engine: Any = None) -> Robustness:
     """ε (Eq. 23) with the NES force of Eq. 25, ``F̃ = F_NES + m_s δk_s e_y + m_s δζ_s e_y'``, for each
-    δk_s [1/s²] (δζ_s = 0) and each δζ_s [1/s] (δk_s = 0) at ``speed`` (Sect. 3.4, Fig. 12)."""
+    δk_s [1/s²] (δζ_s = 0) and each δζ_s [1/s] (δk_s = 0) at ``speed`` (Sect. 3.4, Fig. 12).
+
+    ``engine`` (a :class:`shimmy_ros.analysis.sweep.SweepEngine`): one tile per uncertainty value
+    (:func:`robustness_tile`) on Dask or serial, cached (same numbers as without an engine)."""
     rule = rule or SteadyStateRule()
     cfgs, meta = [], []
     for v in delta_k_s:
@@ -261,7 +264,20 @@ def robustness(cfg: Config, delta_k_s: FloatSeq = DEFAULT_DELTA_K,
     for v in delta_zeta_s:
         cfgs.append(cfg.replace(**{"nes.delta_k_s": 0.0, "nes.delta_zeta_s": float(v)}))
         meta.append(("delta_zeta_s", float(v)))
-    amp, kinds, conv, stroke = _runs(cfgs, speed, theta0s, rule, 64, "NES robustness", progress)
+    if engine is None:
+        amp, kinds, conv, stroke = _runs(cfgs, speed, theta0s, rule, 64, "NES robustness", progress)
+    else:
+        if not cfgs:
+            from shimmy_ros.analysis.sweep import SweepError
+
+            raise SweepError("robustness has no δk_s and no δζ_s values; give at least one")
+        res = engine.map("shimmy_ros.analysis.nes_study:robustness_tile",
+                         [{"cfg": c, "speed": float(speed), "theta0s": [float(t) for t in theta0s], "rule": rule}
+                          for c in cfgs], desc="NES robustness")
+        amp = np.concatenate([r["amp"] for r in res])
+        kinds = [k for r in res for k in r["kinds"]]
+        conv = np.concatenate([r["conv"] for r in res])
+        stroke = np.concatenate([r["stroke"] for r in res])
     a_ref = reference_amplitude(cfg, speed, rule)
     rows = []
     k = 0
@@ -273,3 +289,9 @@ def robustness(cfg: Config, delta_k_s: FloatSeq = DEFAULT_DELTA_K,
             k += 1
     return Robustness(float(speed), Table.from_rows(rows, {"theta0": "rad", "amplitude": "rad",
                                                             "max_stroke": "m"}), a_ref)
+
+
+def robustness_tile(cfg: Config, speed: float, theta0s: list[float], rule: SteadyStateRule) -> dict[str, Any]:
+    """The runs of :func:`robustness` for one uncertain configuration (a tile of the sweep engine)."""
+    amp, kinds, conv, stroke = _runs([cfg], speed, theta0s, rule, 10**9, "", False)
+    return {"amp": amp, "kinds": kinds, "conv": conv, "stroke": stroke}
