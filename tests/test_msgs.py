@@ -80,6 +80,8 @@ def sample_value(field_type: str, k: int) -> Any:
     """A non-default value for a field of `field_type`; `k` makes fields of one type differ."""
     if field_type == "std_msgs/Header":
         return Header(stamp=Time(sec=1_700_000_000 + k, nanosec=123_456_789), frame_id=f"frame_{k}")
+    if field_type == "builtin_interfaces/Time":
+        return Time(sec=1_600_000_000 + k, nanosec=987_654_321 - k)
     if field_type == "double[4]":
         return np.array([0.5, -1.25, 3.0e-3, 42.0]) + k
     if field_type == "int8[4]":
@@ -107,7 +109,10 @@ def filled(cls: Any) -> Any:
 
 
 def assert_field_equal(name: str, got: Any, want: Any) -> None:
-    if isinstance(want, Header):
+    if isinstance(want, Time):
+        assert isinstance(got, Time), name
+        assert (got.sec, got.nanosec) == (want.sec, want.nanosec), name
+    elif isinstance(want, Header):
         assert isinstance(got, Header), name
         assert (got.stamp.sec, got.stamp.nanosec, got.frame_id) == (
             want.stamp.sec,
@@ -127,7 +132,7 @@ def assert_field_equal(name: str, got: Any, want: Any) -> None:
 
 
 def test_every_interface_is_generated() -> None:
-    assert MSG_NAMES == ["BodyState", "NesStates", "ShimmyEstimate", "SteeringCommand", "WheelStates"]
+    assert MSG_NAMES == ["BodyState", "NesStates", "ShimmyEstimate", "SteeringCommand", "StepAck", "WheelStates"]
     assert SRV_NAMES == ["Kick"]
     for name, cls in message_classes():
         assert cls.__name__ == name.replace(".", "_"), name
