@@ -36,10 +36,12 @@ from std_srvs.srv import Trigger
 from shimmy_ros.analysis.errors import ExperimentError
 from shimmy_ros.analysis.experiment import Experiment, Step, load_experiment, schedule_text, steps_summary
 from shimmy_ros.core.errors import ConfigError, ShimmyError
+from shimmy_ros.nodes import lockstep
 from shimmy_ros.nodes.lifecycle import StopFlag, run_node
 from shimmy_ros.nodes.parameters import NodeParameters, ParameterNode, node_spec
 
 NODE_NAME = "experiment_runner"
+FREE_GRANT = 1e9  # s of simulation time: a grant that never holds the simulation
 
 
 class StepFailed(ShimmyError, RuntimeError):
@@ -84,6 +86,10 @@ class ExperimentRunner(ParameterNode):
         self.cli_reset: Any = self.create_client(Trigger, f"/{target}/reset")
         self.events: list[dict[str, Any]] = []
         self.executor_: Executor | None = None
+        # lock-step follower (docs/nodes.md, "Lock-step fast mode"): the runner grants chassis_sim
+        # the simulation time up to its next action, so every reset, parameter change and kick
+        # lands at the simulation time logged for it, however busy the machine is
+        self.ack = lockstep.FollowerAck(self)
         self.get_logger().info(schedule_text(self.exp))
 
     # -- helpers -------------------------------------------------------------------------------
@@ -106,6 +112,11 @@ class ExperimentRunner(ParameterNode):
         if fut.exception() is not None:
             raise StepFailed(f"{what} failed: {fut.exception()}")
         return fut.result()
+
+    def _grant(self, until: float) -> None:
+        """Lock-step: chassis_sim may integrate up to ``until`` [s of simulation time] and then waits
+        for the runner's next ack (its actions happen while the simulation is held there)."""
+        self.ack.handled(lockstep.to_ns(self.sim_time()), next_s=until, output=True)
 
     def _event(self, kind: str, step: Step | None, **extra: Any) -> dict[str, Any]:
         e: dict[str, Any] = {"t": self.sim_time(), "wall": time.time(), "kind": kind}
@@ -133,6 +144,7 @@ class ExperimentRunner(ParameterNode):
                              f"a subscriber on {topic}")
         if self.wait_topics:
             self.get_logger().info(f"subscribers present on {', '.join(self.wait_topics)}")
+        self._grant(self.sim_time())  # hold the simulation for the first step's actions
 
     def run_step(self, k: int, n: int, step: Step, stop: StopFlag) -> None:
         log = self.get_logger()
@@ -168,6 +180,7 @@ class ExperimentRunner(ParameterNode):
         log.info(f"step {k + 1}/{n}: run {step.run}, u = {step.speed:g} m/s, NES "
                  f"{''.join('1' if x else '0' for x in step.nes)}{kick_txt}{' after reset' if step.reset else ''} "
                  f"at t = {t_start:.3f} s; dwell {step.dwell:g} s")
+        self._grant(t_start + step.dwell)  # the next step's actions happen at exactly this time
         # dwell in simulation time; the wall-clock guard allows for a stalled simulation
         self._spin_until(lambda: self.sim_time() >= t_start + step.dwell, max(60.0, 10 * step.dwell), stop,
                          f"{step.dwell:g} s of simulation time (is /clock running?)")
@@ -184,6 +197,7 @@ class ExperimentRunner(ParameterNode):
             for k, s in enumerate(steps):
                 self.run_step(k, len(steps), s, stop)
             self._event("done", None)
+            self._grant(FREE_GRANT)  # the schedule is done: do not hold the simulation any more
             sim = self.sim_time() - t0
             wall = time.monotonic() - wall0
             log.info(f"experiment {self.exp.name!r} done: {len(steps)} steps, {sim:.1f} s of simulation time "
