@@ -9,12 +9,13 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from rosproc import RosProcess, reserve_domain_id, ros_subprocess_env  # noqa: E402
+from rosproc import RosProcess, reserve_domain_id, ros_subprocess_env, use_ros_env  # noqa: E402
 
 
 @pytest.fixture
@@ -37,11 +38,24 @@ def ros_env(ros_domain_id: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch)
     log_dir = tmp_path / "ros_log"
     log_dir.mkdir()
     env = ros_subprocess_env(ros_domain_id, log_dir)
-    for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR"):
-        monkeypatch.setenv(key, env[key])
-    monkeypatch.delenv("ROS_STATIC_PEERS", raising=False)
-    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
+    use_ros_env(monkeypatch, env)
     return env
+
+
+@pytest.fixture
+def ctx(ros_env: dict[str, str]) -> Iterator[Any]:
+    """A private rclpy Context, initialised in this test's own ROS domain (`ros_env`) and shut down
+    when the test ends: node classes built with `context=ctx` run in this process, talking to
+    nothing outside the test."""
+    import rclpy
+    from rclpy.context import Context
+
+    c = Context()
+    rclpy.init(context=c)
+    try:
+        yield c
+    finally:
+        rclpy.try_shutdown(context=c)
 
 
 @pytest.fixture

@@ -4,7 +4,6 @@ parameter declaration and validation, runtime changes, services, recovery, estim
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -22,16 +21,6 @@ from shimmy_ros.core.params import default_config  # noqa: E402
 from shimmy_ros.core.signals import estimate_window  # noqa: E402
 
 pytestmark = pytest.mark.ros
-
-
-@pytest.fixture
-def ctx(ros_env: dict[str, str]) -> Iterator[Context]:
-    c = Context()
-    rclpy.init(context=c)
-    try:
-        yield c
-    finally:
-        rclpy.try_shutdown(context=c)
 
 
 def _chassis(ctx: Context, **over: object):  # type: ignore[no-untyped-def]

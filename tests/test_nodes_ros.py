@@ -11,12 +11,9 @@ parameters through the parameter services.
 from __future__ import annotations
 
 import math
-import re
 import sys
-import threading
 import time
-from collections import defaultdict
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,11 +26,8 @@ pytest.importorskip("shimmy_msgs.msg", reason="shimmy_msgs not built (scripts/bu
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
-from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -45,10 +39,9 @@ from shimmy_msgs.msg import (  # noqa: E402
     WheelStates,
 )
 from shimmy_msgs.srv import Kick  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from rosproc import RosProcess, reserve_domain_id, ros_subprocess_env  # noqa: E402
+from rosproc import ProbeNode, RosProcess, reply_time, ros_test_domain  # noqa: E402
 
 from shimmy_ros.core.integrate import integrate_fvm  # noqa: E402
 from shimmy_ros.core.model import WHEEL_OFFSET, fvm_initial, fvm_params  # noqa: E402
@@ -70,123 +63,43 @@ TOPICS: dict[str, type] = {
 }
 
 
-class Probe:
-    """A node of this test process: records every message of TOPICS, calls services, sets parameters."""
+class Probe(ProbeNode):
+    """A node of this test process (ProbeNode): records every message of TOPICS, calls services,
+    sets parameters; a second node with use_sim_time and a publisher of steering commands."""
 
     def __init__(self) -> None:
-        self.ctx = Context()
-        rclpy.init(context=self.ctx)
-        self.node = Node("test_probe", context=self.ctx)
-        self.sim_node = Node("test_sim_time", context=self.ctx,
-                             parameter_overrides=[Parameter("use_sim_time", value=True)])
-        self.lock = threading.Lock()
-        self.raw: dict[str, list[tuple[float, bytes]]] = defaultdict(list)
-        self._decoded: dict[str, list[tuple[float, Any]]] = defaultdict(list)
-        for name in TOPICS:
-            self.node.create_subscription(TOPICS[name], name, self._store(name), QoSProfile(depth=1000), raw=True)
+        super().__init__("test_probe", TOPICS, QoSProfile(depth=1000),
+                         services={"kick": (Kick, "/chassis_sim/kick")})
+
+    def _setup(self) -> list[Node]:
         self.cmd_pub = self.node.create_publisher(SteeringCommand, "/steering/command",
                                                   QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        self.clients = {
-            "kick": self.node.create_client(Kick, "/chassis_sim/kick"),
-            "reset": self.node.create_client(Trigger, "/chassis_sim/reset"),
-            "set": self.node.create_client(SetParameters, "/chassis_sim/set_parameters"),
-            "get": self.node.create_client(GetParameters, "/chassis_sim/get_parameters"),
-        }
-        self.ex = SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
-        self.ex.add_node(self.sim_node)
-        self._stop = False
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _store(self, name: str) -> Callable[[bytes], None]:
-        def cb(data: bytes) -> None:
-            with self.lock:
-                self.raw[name].append((time.monotonic(), data))
-        return cb
-
-    def _spin(self) -> None:
-        while not self._stop and self.ctx.ok():
-            self.ex.spin_once(timeout_sec=0.05)
-
-    def close(self) -> None:
-        self._stop = True
-        self.thread.join(timeout=5.0)
-        self.ex.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self.sim_node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
-
-    def msgs(self, name: str) -> list[tuple[float, Any]]:
-        """(arrival time, message) of every message so far (deserialized once, cached)."""
-        with self.lock:
-            new = self.raw[name][len(self._decoded[name]):]
-        self._decoded[name].extend((t, deserialize_message(b, TOPICS[name])) for t, b in new)
-        return list(self._decoded[name])
-
-    def last(self, name: str) -> Any:
-        m = self.msgs(name)
-        return m[-1][1] if m else None
+        self.sim_node = Node("test_sim_time", context=self.ctx,
+                             parameter_overrides=[Parameter("use_sim_time", value=True)])
+        return [self.sim_node]
 
     def sim_time(self) -> float:
         with self.lock:
             raw = self.raw["/chassis/wheel_states"][-1:] if self.raw["/chassis/wheel_states"] else []
         return stamp_to_seconds(deserialize_message(raw[0][1], WheelStates).header.stamp) if raw else -1.0
 
-    def wait_until(self, pred: Callable[[], bool], timeout: float, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if pred():
-                return
-            time.sleep(0.05)
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
     def wait_sim(self, t: float, timeout: float | None = None) -> None:
         # a hang guard, not a timing check: generous for a machine loaded by other jobs
         self.wait_until(lambda: self.sim_time() >= t, timeout or 60.0 + (t - self.sim_time()) / RTF * 10,
                         f"simulation time {t}")
 
-    def call(self, key: str, request: Any, timeout: float = 10.0) -> Any:
-        cli = self.clients[key]
-        assert cli.wait_for_service(timeout_sec=timeout), f"service {cli.srv_name} not available"
-        fut = cli.call_async(request)
-        self.wait_until(fut.done, timeout, f"response of {cli.srv_name}")
-        return fut.result()
-
-    def set_params(self, **values: Any) -> list[Any]:
-        req = SetParameters.Request()
-        req.parameters = [Parameter(k.replace("__", "."), value=v).to_parameter_msg() for k, v in values.items()]
-        return list(self.call("set", req).results)
-
-    def set_param(self, name: str, value: Any) -> Any:
-        req = SetParameters.Request()
-        req.parameters = [Parameter(name, value=value).to_parameter_msg()]
-        return self.call("set", req).results[0]
-
-    def get_param(self, name: str) -> Any:
-        return parameter_value_to_python(self.call("get", GetParameters.Request(names=[name])).values[0])
-
     def kick(self, wheel: int, d_angle: float, d_rate: float = 0.0) -> tuple[Any, float]:
         r = self.call("kick", Kick.Request(wheel=wheel, d_steer_angle=d_angle, d_steer_rate=d_rate))
-        m = re.search(r"at t = ([0-9.]+) s", r.message)
-        return r, float(m.group(1)) if m else math.nan
+        return r, reply_time(r.message)
 
     def reset(self) -> float:
-        r = self.call("reset", Trigger.Request())
+        r, t = self.reset_reply()
         assert r.success, r.message
-        m = re.search(r"at t = ([0-9.]+) s", r.message)
-        assert m, r.message
-        return float(m.group(1))
+        assert not math.isnan(t), r.message
+        return t
 
     def estimates(self, t_from: float = -1.0) -> list[Any]:
         return [m for _, m in self.msgs("/shimmy/estimate") if stamp_to_seconds(m.header.stamp) > t_from]
-
-    def diag(self, name: str) -> tuple[Any, dict[str, str]] | None:
-        for _, arr in reversed(self.msgs("/diagnostics")):
-            for st in arr.status:
-                if st.name == name:
-                    return st, {kv.key: kv.value for kv in st.values}
-        return None
 
 
 @dataclass
@@ -199,43 +112,35 @@ class Suite:
 
 @pytest.fixture(scope="module")
 def suite(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Suite]:
-    lease = reserve_domain_id()
     tmp = tmp_path_factory.mktemp("nodes_ros")
-    env = ros_subprocess_env(lease.domain_id, tmp)
-    mp = pytest.MonkeyPatch()
-    for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR"):
-        mp.setenv(key, env[key])
-    mp.delenv("ROS_STATIC_PEERS", raising=False)
-    mp.delenv("ROS_LOCALHOST_ONLY", raising=False)
-    procs: dict[str, RosProcess] = {}
-    probe = None
-    try:
-        probe = Probe()
-        procs["shimmy_estimator"] = RosProcess(
-            ["-m", "shimmy_ros.nodes.shimmy_estimator", "--ros-args", "--params-file", PARAMS,
-             "-p", "use_sim_time:=true", "-p", "diagnostics_period:=0.5"], env, tmp / "estimator.log")
-        procs["steer_by_wire"] = RosProcess(
-            ["-m", "shimmy_ros.nodes.steer_by_wire", "--ros-args", "--params-file", PARAMS], env,
-            tmp / "steer_by_wire.log")
-        procs["chassis_sim"] = RosProcess(
-            ["-m", "shimmy_ros.nodes.chassis_sim", "--fast", "--ros-args", "--params-file", PARAMS,
-             "-p", f"max_real_time_factor:={RTF}", "-p", f"publish_rate:={RATE}", "-p", "clock_rate:=50.0",
-             "-p", "nes.enabled:=[false,false,false,false]", "-p", "diagnostics_period:=0.5",
-             "-p", "wait_for_subscribers:=3"], env, tmp / "chassis_sim.log")
-        for name, p in procs.items():
-            assert p.wait_for_output("ready", 60.0), f"{name} did not start:\n{p.output()}"
-        probe.wait_until(lambda: probe is not None and probe.sim_time() > 0.5, 60.0, "first wheel states")
-        yield Suite(probe, procs, env, tmp)
-    finally:
-        codes = {name: p.stop() for name, p in procs.items()}
-        if probe is not None:
-            probe.close()
-        mp.undo()
-        lease.release()
-        for name, p in procs.items():
-            out = p.output()
-            assert "Traceback" not in out, f"{name}:\n{out}"
-            assert codes[name] == 0 and not p.killed, f"{name} exited with {codes[name]}:\n{out[-3000:]}"
+    with ros_test_domain(tmp) as env:
+        procs: dict[str, RosProcess] = {}
+        probe = None
+        try:
+            probe = Probe()
+            procs["shimmy_estimator"] = RosProcess(
+                ["-m", "shimmy_ros.nodes.shimmy_estimator", "--ros-args", "--params-file", PARAMS,
+                 "-p", "use_sim_time:=true", "-p", "diagnostics_period:=0.5"], env, tmp / "estimator.log")
+            procs["steer_by_wire"] = RosProcess(
+                ["-m", "shimmy_ros.nodes.steer_by_wire", "--ros-args", "--params-file", PARAMS], env,
+                tmp / "steer_by_wire.log")
+            procs["chassis_sim"] = RosProcess(
+                ["-m", "shimmy_ros.nodes.chassis_sim", "--fast", "--ros-args", "--params-file", PARAMS,
+                 "-p", f"max_real_time_factor:={RTF}", "-p", f"publish_rate:={RATE}", "-p", "clock_rate:=50.0",
+                 "-p", "nes.enabled:=[false,false,false,false]", "-p", "diagnostics_period:=0.5",
+                 "-p", "wait_for_subscribers:=3"], env, tmp / "chassis_sim.log")
+            for name, p in procs.items():
+                assert p.wait_for_output("ready", 60.0), f"{name} did not start:\n{p.output()}"
+            probe.wait_until(lambda: probe is not None and probe.sim_time() > 0.5, 60.0, "first wheel states")
+            yield Suite(probe, procs, env, tmp)
+        finally:
+            codes = {name: p.stop() for name, p in procs.items()}
+            if probe is not None:
+                probe.close()
+            for name, p in procs.items():
+                out = p.output()
+                assert "Traceback" not in out, f"{name}:\n{out}"
+                assert codes[name] == 0 and not p.killed, f"{name} exited with {codes[name]}:\n{out[-3000:]}"
 
 
 def _stamps(msgs: list[tuple[float, Any]]) -> np.ndarray:

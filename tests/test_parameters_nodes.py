@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +25,6 @@ from rclpy.parameter import Parameter  # noqa: E402
 from shimmy_msgs.msg import BodyState, WheelStates  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from rosproc import reserve_domain_id  # noqa: E402
 from test_ranges_offline import probe_values as _probe_values  # noqa: E402
 
 from shimmy_ros.nodes import convert  # noqa: E402
@@ -34,20 +32,6 @@ from shimmy_ros.nodes import convert  # noqa: E402
 pytestmark = pytest.mark.ros
 
 CROSS_FIELD = ("must be below", "must not exceed")
-
-
-@pytest.fixture
-def ctx(monkeypatch: pytest.MonkeyPatch) -> Iterator[Context]:
-    lease = reserve_domain_id()
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(lease.domain_id))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    c = Context()
-    rclpy.init(context=c)
-    try:
-        yield c
-    finally:
-        rclpy.try_shutdown(context=c)
-        lease.release()
 
 
 def _wheels(t: float, theta: float) -> WheelStates:

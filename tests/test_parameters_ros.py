@@ -12,12 +12,9 @@ with the node still publishing after each change.
 from __future__ import annotations
 
 import math
-import re
 import sys
-import threading
-import time
 from collections import defaultdict
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -29,19 +26,14 @@ pytest.importorskip("shimmy_msgs.msg", reason="shimmy_msgs not built (scripts/bu
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
-from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from shimmy_msgs.msg import WheelStates  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from rosproc import RosProcess, reserve_domain_id, ros_subprocess_env  # noqa: E402
+from rosproc import ProbeNode, RosProcess, ros_test_domain  # noqa: E402
 from test_ranges_offline import probe_values  # noqa: E402
 
 from shimmy_ros.nodes.convert import stamp_to_seconds  # noqa: E402
@@ -51,75 +43,22 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 TOPICS: dict[str, type] = {"/clock": Clock, "/chassis/wheel_states": WheelStates, "/diagnostics": DiagnosticArray}
 
 
-class Client:
-    """What `ros2 param` does, plus raw subscriptions to count messages by their stamps."""
+class Client(ProbeNode):
+    """What `ros2 param` does (ProbeNode), plus raw subscriptions to count messages by their stamps."""
 
     def __init__(self, target: str = "chassis_sim") -> None:
-        self.ctx = Context()
-        rclpy.init(context=self.ctx)
-        self.node = Node("test_param_client", context=self.ctx)
-        self.lock = threading.Lock()
-        self.raw: dict[str, list[bytes]] = defaultdict(list)
-        self._stamps: dict[str, list[float]] = defaultdict(list)
         # keep-all reliable, as the publisher: nothing is dropped on our side either
-        qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
-        for name, typ in TOPICS.items():
-            self.node.create_subscription(typ, name, self._store(name), qos, raw=True)
-        self.set_cli = self.node.create_client(SetParameters, f"/{target}/set_parameters")
-        self.get_cli = self.node.create_client(GetParameters, f"/{target}/get_parameters")
-        self.desc_cli = self.node.create_client(DescribeParameters, f"/{target}/describe_parameters")
-        self.reset_cli = self.node.create_client(Trigger, f"/{target}/reset")
-        self.ex = SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
-        self._stop = False
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _store(self, name: str) -> Callable[[bytes], None]:
-        def cb(data: bytes) -> None:
-            with self.lock:
-                self.raw[name].append(data)
-        return cb
-
-    def _spin(self) -> None:
-        while not self._stop and self.ctx.ok():
-            self.ex.spin_once(timeout_sec=0.05)
-
-    def close(self) -> None:
-        self._stop = True
-        self.thread.join(timeout=5.0)
-        self.ex.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
-
-    def _call(self, cli: Any, req: Any, timeout: float = 30.0) -> Any:
-        assert cli.wait_for_service(timeout_sec=timeout), f"service {cli.srv_name} not available"
-        fut = cli.call_async(req)
-        deadline = time.monotonic() + timeout
-        while not fut.done():
-            assert time.monotonic() < deadline, f"no reply from {cli.srv_name}"
-            time.sleep(0.005)
-        return fut.result()
-
-    def set_msg(self, msg: ParameterMsg) -> Any:
-        return self._call(self.set_cli, SetParameters.Request(parameters=[msg])).results[0]
-
-    def set(self, name: str, value: Any) -> Any:
-        return self.set_msg(Parameter(name, value=value).to_parameter_msg())
-
-    def get(self, name: str) -> Any:
-        return parameter_value_to_python(self._call(self.get_cli, GetParameters.Request(names=[name])).values[0])
-
-    def describe(self, name: str) -> Any:
-        return self._call(self.desc_cli, DescribeParameters.Request(names=[name])).descriptors[0]
+        super().__init__("test_param_client", TOPICS,
+                         QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE),
+                         target=target, service_timeout=30.0)
+        self._stamps: dict[str, list[float]] = defaultdict(list)
 
     def node_time(self) -> float:
         """The node's simulation time now (from the reply of ~/reset, which keeps the time):
         what the client has received may lag behind it."""
-        msg = self._call(self.reset_cli, Trigger.Request()).message
-        m = re.search(r"at t = ([0-9.]+) s", msg)
-        assert m, msg
-        return float(m.group(1))
+        r, t = self.reset_reply()
+        assert not math.isnan(t), r.message
+        return t
 
     def stamps(self, name: str) -> np.ndarray:
         """Simulation times of the messages received so far on a topic (decoded once each)."""
@@ -127,30 +66,14 @@ class Client:
         with self.lock:
             new = self.raw[name][len(done):]
         typ = TOPICS[name]
-        for b in new:
+        for _, b in new:
             m = deserialize_message(b, typ)
             done.append(stamp_to_seconds(m.clock if typ is Clock else m.header.stamp))
         return np.array(done)
 
-    def count(self, name: str) -> int:
-        with self.lock:
-            return len(self.raw[name])
-
     def last_diag(self) -> dict[str, str]:
-        with self.lock:
-            raw = list(self.raw["/diagnostics"])
-        for b in reversed(raw):
-            arr = deserialize_message(b, DiagnosticArray)
-            for st in arr.status:
-                if st.name == "chassis_sim: integrator":
-                    return {kv.key: kv.value for kv in st.values}
-        return {}
-
-    def wait(self, pred: Callable[[], bool], timeout: float, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while not pred():
-            assert time.monotonic() < deadline, f"timed out waiting for {what}"
-            time.sleep(0.02)
+        d = self.diag("chassis_sim: integrator")
+        return d[1] if d else {}
 
     def sim_time(self) -> float:
         s = self.stamps("/chassis/wheel_states")
@@ -159,38 +82,30 @@ class Client:
     def wait_sim(self, seconds: float, timeout: float = 120.0) -> float:
         """Wait until the state topics advanced by ``seconds`` of simulation time; returns the new time."""
         t0 = self.sim_time()
-        self.wait(lambda: self.sim_time() >= t0 + seconds, timeout, f"{seconds} s of simulation time")
+        self.wait_until(lambda: self.sim_time() >= t0 + seconds, timeout, f"{seconds} s of simulation time")
         return self.sim_time()
 
 
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Client, RosProcess]]:
-    lease = reserve_domain_id()
     tmp = tmp_path_factory.mktemp("parameters_ros")
-    env = ros_subprocess_env(lease.domain_id, tmp)
-    mp = pytest.MonkeyPatch()
-    for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR"):
-        mp.setenv(key, env[key])
-    mp.delenv("ROS_STATIC_PEERS", raising=False)
-    mp.delenv("ROS_LOCALHOST_ONLY", raising=False)
-    client = Client()
-    # fast mode, free-running, capped: keep-all reliable state topics, so nothing is lost; the
-    # checks count messages per simulation time
-    proc = RosProcess(["-m", "shimmy_ros.nodes.chassis_sim", "--fast", "--ros-args", "-p", "sync:=free",
-                       "-p", "max_real_time_factor:=2.0", "-p", "diagnostics_period:=0.2",
-                       "-p", "nes.enabled:=[false,false,false,false]"], env, tmp / "chassis_sim.log")
-    try:
-        client.wait(lambda: client.count("/chassis/wheel_states") > 10 or proc.poll() is not None, 90,
-                    "chassis_sim to publish")
-        assert proc.poll() is None, proc.output()
-        yield client, proc
-    finally:
-        client.close()  # first: the node's end-of-run flush then waits for no reader of ours
-        rc = proc.stop()
-        mp.undo()
-        lease.release()
-        print(proc.output()[-3000:])
-        assert rc == 0 and not proc.killed, proc.output()
+    with ros_test_domain(tmp) as env:
+        client = Client()
+        # fast mode, free-running, capped: keep-all reliable state topics, so nothing is lost; the
+        # checks count messages per simulation time
+        proc = RosProcess(["-m", "shimmy_ros.nodes.chassis_sim", "--fast", "--ros-args", "-p", "sync:=free",
+                           "-p", "max_real_time_factor:=2.0", "-p", "diagnostics_period:=0.2",
+                           "-p", "nes.enabled:=[false,false,false,false]"], env, tmp / "chassis_sim.log")
+        try:
+            client.wait_until(lambda: client.count("/chassis/wheel_states") > 10 or proc.poll() is not None, 90,
+                              "chassis_sim to publish")
+            assert proc.poll() is None, proc.output()
+            yield client, proc
+        finally:
+            client.close()  # first: the node's end-of-run flush then waits for no reader of ours
+            rc = proc.stop()
+            print(proc.output()[-3000:])
+            assert rc == 0 and not proc.killed, proc.output()
 
 
 RANGE_SPEED = "allowed (0, 150] m/s"
@@ -229,11 +144,11 @@ BAD_VALUES: list[tuple[str, Any, str | tuple[str, ...]]] = [
 
 def test_refusals_return_the_nodes_reason_and_are_counted(sim: tuple[Client, RosProcess]) -> None:
     client, _proc = sim
-    before = client.get("simulation.speed")
-    client.wait(lambda: "parameter_refusals" in client.last_diag(), 60, "diagnostics")
+    before = client.get_param("simulation.speed")
+    client.wait_until(lambda: "parameter_refusals" in client.last_diag(), 60, "diagnostics")
     n0 = int(client.last_diag()["parameter_refusals"])
     for name, value, want in BAD_VALUES:
-        res = client.set(name, value) if name else client.set_msg(
+        res = client.set_param(name, value) if name else client.set_param_msg(
             ParameterMsg(name="", value=Parameter("x", value=value).get_parameter_value()))
         assert not res.successful, (name, value)
         if isinstance(want, str):
@@ -242,30 +157,30 @@ def test_refusals_return_the_nodes_reason_and_are_counted(sim: tuple[Client, Ros
             for fragment in want:
                 assert fragment in res.reason, (name, value, res.reason)
         assert "\n" not in res.reason
-    assert client.get("simulation.speed") == before
+    assert client.get_param("simulation.speed") == before
     # every refusal counted, the unknown names and the empty name included
     want_n = n0 + len(BAD_VALUES)
-    client.wait(lambda: int(client.last_diag().get("parameter_refusals", -1)) >= want_n, 60, "the refusal count")
+    client.wait_until(lambda: int(client.last_diag().get("parameter_refusals", -1)) >= want_n, 60, "the refusal count")
     assert int(client.last_diag()["parameter_refusals"]) == want_n
     # an integer for a double is accepted as a double
-    res = client.set("simulation.speed", 21)
+    res = client.set_param("simulation.speed", 21)
     assert res.successful, res.reason
-    assert client.get("simulation.speed") == 21.0
-    assert client.set("simulation.speed", before).successful
+    assert client.get_param("simulation.speed") == 21.0
+    assert client.set_param("simulation.speed", before).successful
 
 
 def test_describe_shows_the_true_range(sim: tuple[Client, RosProcess]) -> None:
     client, _ = sim
-    d = client.describe("simulation.speed")
+    d = client.describe_param("simulation.speed")
     assert d.additional_constraints == RANGE_SPEED and "[m/s]" in d.description and not d.read_only
     # the rclpy range holds the smallest and largest accepted values (the open bound: next float above 0)
     assert (d.floating_point_range[0].from_value, d.floating_point_range[0].to_value) == (5e-324, 150.0)
-    d = client.describe("wheel.m_w")
+    d = client.describe_param("wheel.m_w")
     assert d.read_only and d.additional_constraints == "allowed (0, 1000] kg"
-    d = client.describe("publish_rate")
+    d = client.describe_param("publish_rate")
     assert d.additional_constraints == "allowed [1, 2000] Hz"
     assert (d.floating_point_range[0].from_value, d.floating_point_range[0].to_value) == (1.0, 2000.0)
-    d = client.describe("wait_for_subscribers")
+    d = client.describe_param("wait_for_subscribers")
     assert d.read_only and (d.integer_range[0].from_value, d.integer_range[0].to_value) == (0, 100)
 
 
@@ -281,12 +196,12 @@ def test_rate_changes_take_effect(sim: tuple[Client, RosProcess]) -> None:
              ({"clock_rate": 50.0}, 50.0, 100.0), ({"publish_rate": 200.0, "clock_rate": 200.0}, 200.0, 200.0)]
     for change, clock_hz, state_hz in steps:
         for k, v in change.items():
-            res = client.set(k, v)
+            res = client.set_param(k, v)
             assert res.successful, res.reason
         t_set = client.node_time() + 0.01  # the change applies from here at the latest
         t_end = t_set + 1.0
         for topic in ("/chassis/wheel_states", "/clock"):
-            client.wait(lambda topic=topic, t_end=t_end: client.stamps(topic).max() >= t_end, 120,
+            client.wait_until(lambda topic=topic, t_end=t_end: client.stamps(topic).max() >= t_end, 120,
                         f"{topic} up to {t_end}")
         clk, st = client.stamps("/clock"), client.stamps("/chassis/wheel_states")
         assert _rate(clk, t_set, t_end) == pytest.approx(clock_hz, abs=1.5 / (t_end - t_set)), change
@@ -312,19 +227,19 @@ def test_every_runtime_parameter_at_the_ends_of_its_range(sim: tuple[Client, Ros
     for spec in ALL_SPECS:
         if not spec.runtime:
             continue
-        default = client.get(spec.key)
+        default = client.get_param(spec.key)
         for value in _probe_values(spec, rng):
-            res = client.set(spec.key, value)
+            res = client.set_param(spec.key, value)
             if not res.successful:  # only a cross-field rule may refuse a value inside the range
                 assert ("1/simulation.dt" in res.reason and spec.key in ("publish_rate", "clock_rate")) or \
                     ("too small a cap" in res.reason and spec.key == "max_real_time_factor"), \
                     (spec.key, value, res.reason)
             n_set += 1
             n0 = client.count("/chassis/wheel_states")
-            client.wait(lambda n0=n0: client.count("/chassis/wheel_states") > n0 + 1 or proc.poll() is not None,
+            client.wait_until(lambda n0=n0: client.count("/chassis/wheel_states") > n0 + 1 or proc.poll() is not None,
                         60, f"a state after {spec.key} = {value!r}")
             assert proc.poll() is None, (spec.key, value, proc.output()[-2000:])
-        res = client.set(spec.key, default)
+        res = client.set_param(spec.key, default)
         assert res.successful, (spec.key, res.reason)
     assert n_set > 60
     assert "Traceback" not in proc.output()

@@ -7,7 +7,6 @@ chassis_sim publishes (deterministic: what arrived is compared, never when)."""
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -28,16 +27,6 @@ from shimmy_ros.nodes import convert  # noqa: E402
 
 pytestmark = pytest.mark.ros
 BodyState = msgs.BodyState
-
-
-@pytest.fixture
-def ctx(ros_env: dict[str, str]) -> Iterator[Context]:
-    c = Context()
-    rclpy.init(context=c)
-    try:
-        yield c
-    finally:
-        rclpy.try_shutdown(context=c)
 
 
 class Wired:
