@@ -111,11 +111,26 @@ class RunStats:
     final: np.ndarray
     t_sim: np.ndarray
 
+    def take(self, idx: np.ndarray | slice) -> RunStats:
+        """The statistics of the runs ``idx`` (an index array or a slice)."""
+        return RunStats(*(getattr(self, f)[idx] for f in ("amplitude", "a1", "a2", "max_steer", "max_stroke",
+                                                            "frequency", "n_peaks", "status", "final", "t_sim")))
+
 
 def run_batch(X: np.ndarray, P: np.ndarray, t_run: float, rule: SteadyStateRule, dt: float,
               limit: float) -> RunStats:
-    """Run ``t_run`` seconds; statistics over the two halves of the final window."""
-    h = 0.5 * rule.window
+    """Run ``t_run`` seconds; statistics over the two halves of the final window ``rule.window``."""
+    return half_window_stats(X, P, t_run, rule.window, dt, limit)
+
+
+def half_window_stats(X: np.ndarray, P: np.ndarray, t_run: float, window: float, dt: float,
+                      limit: float) -> RunStats:
+    """Run a batch of SWS systems ``t_run`` seconds (step ``dt``, divergence ``limit``) and measure
+    the final ``window`` in two halves: Eq. 24 amplitudes ``a1``, ``a2`` and their peak-weighted
+    mean ``amplitude``, max |θ|, max |e_y|, frequency, status. The one home of the
+    two-half-window statistics (the model sweeps here, the NES targets of
+    :mod:`shimmy_ros.analysis.targets` with their own times and thresholds)."""
+    h = 0.5 * window
     r1 = batch_sws(X, P, dt, t_run - h, h, limit=limit)
     r2 = batch_sws(r1.final_state, P, dt, h, h, limit=limit)
     n1, n2 = r1.n_peaks.astype(float), r2.n_peaks.astype(float)

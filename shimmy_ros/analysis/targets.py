@@ -25,8 +25,9 @@ and the design speed u_d (20 m/s):
   of the isola). Brute force: the high-attractor test on the scan speeds ``rule.u_scan``, then
   bisection of both ends between the last scan speed without and the first with a high attractor to
   ``rule.u_tol``. An end at the scan edge is censored (flag). No high attractor on the scan: NaN and
-  Δu_is = 0. When :mod:`shimmy_ros.analysis.continuation` provides ``isola_range`` the commands can
-  use it instead (``isola_method="continuation"``).
+  Δu_is = 0. **From the continuation** (:func:`isola_continuation`, ``shimmy nes-optimise --isola
+  continuation``): the speed extremes of the closed branches of limit cycles reached from the
+  periodic high attractors at the scan speeds (folds located by a root solve, not a grid).
 * **Δu_is** = u_is,max − u_is,min.
 
 Everything is batched: :func:`compute_targets` advances every grid point of a tile (and every scan
@@ -44,7 +45,8 @@ from typing import Any
 import numpy as np
 
 from shimmy_ros.analysis.errors import AnalysisError
-from shimmy_ros.core.integrate import OK, batch_sws
+from shimmy_ros.analysis.steady_state import RunStats, half_window_stats
+from shimmy_ros.core.integrate import OK
 from shimmy_ros.core.model import sws_initial, sws_params
 from shimmy_ros.core.params import Config
 
@@ -105,28 +107,17 @@ class TargetRule:
         return cls(**d)
 
 
-@dataclass
-class Steady:
-    """Eq. 24 amplitudes of a batch: whole window, first and second half [rad]; status; max stroke [m]."""
-
-    amplitude: np.ndarray
-    a1: np.ndarray
-    a2: np.ndarray
-    status: np.ndarray
-    max_stroke: np.ndarray
-    final: np.ndarray
+Steady = RunStats
+"""The statistics of a batch of target runs (:class:`shimmy_ros.analysis.steady_state.RunStats`:
+Eq. 24 amplitude over the final window and its two halves ``a1``, ``a2`` [rad], status, max stroke
+[m], final state, ...)."""
 
 
-def settle(X: np.ndarray, P: np.ndarray, rule: TargetRule) -> Steady:
-    """Run every system for ``rule.t_end``; statistics over the two halves of the final window."""
-    h = 0.5 * rule.window
-    r1 = batch_sws(X, P, rule.dt, rule.t_end - h, h, limit=rule.limit)
-    r2 = batch_sws(r1.final_state, P, rule.dt, h, h, limit=rule.limit)
-    n1, n2 = r1.n_peaks.astype(float), r2.n_peaks.astype(float)
-    amp = np.where(n1 + n2 > 0, (r1.amplitude * n1 + r2.amplitude * n2) / np.maximum(n1 + n2, 1), 0.0)
-    status = np.where(r1.status != OK, r1.status, r2.status)
-    return Steady(amp, r1.amplitude, r2.amplitude, status, np.maximum(r1.max_stroke, r2.max_stroke),
-                  r2.final_state)
+def settle(X: np.ndarray, P: np.ndarray, rule: TargetRule) -> RunStats:
+    """Run every system for ``rule.t_end``; statistics over the two halves of the final window
+    (:func:`shimmy_ros.analysis.steady_state.half_window_stats`, shared with the model sweeps;
+    the targets keep their own times and thresholds in :class:`TargetRule`)."""
+    return half_window_stats(X, P, rule.t_end, rule.window, rule.dt, rule.limit)
 
 
 def is_high(st: Steady, thr: np.ndarray | float, rule: TargetRule) -> np.ndarray:
@@ -221,7 +212,7 @@ def compute_targets(cfg: Config, omega_s2: Sequence[float] | np.ndarray, zeta_s:
     else:
         low_exists = np.nan_to_num(A_s, nan=1.0) < rule.a_floor
     thr = np.where(low_exists, np.maximum(rule.a_floor, rule.gap * np.nan_to_num(A_s)), rule.a_floor)
-    hi_run = Steady(st.amplitude[n:], st.a1[n:], st.a2[n:], st.status[n:], st.max_stroke[n:], st.final[n:])
+    hi_run = st.take(slice(n, None))
     high_at_d = is_high(hi_run, thr, rule) & low_exists
     A_high = np.where(hi_run.status == OK, hi_run.amplitude, np.nan)
 
@@ -331,6 +322,48 @@ def isola_range_continuation(cfg: Config) -> tuple[float, float] | None:
         return None
     lo, hi = isola_range(cfg)
     return float(lo), float(hi)
+
+
+ISOLA_CONT_FIELDS = ("u_is_min", "u_is_max", "du_is", "n_closed", "n_open")
+"""Per-design results of :func:`isola_continuation` (the continuation's isola targets and counts)."""
+
+
+def isola_continuation(cfg: Config, u_probe: Sequence[float], theta0: Sequence[float] = (0.1,),
+                       u_range: Sequence[float] = (3.0, 60.0), ds_max: float = 0.06) -> dict[str, float]:
+    """u_is,min, u_is,max, Δu_is of one design **from the periodic-orbit continuation** (§1): the
+    brute-force attractors from ``theta0`` (the rule's θ0 of the high run) at the speeds ``u_probe``
+    (the brute-force scan speeds and the design speed) that are periodic seed
+    :func:`~shimmy_ros.analysis.continuation.continue_cycles` (SWS + NES, no Hopf starts); of the
+    closed branches reached (isolas, not connected to a Hopf point) u_is,min is the smallest and
+    u_is,max the largest speed extreme — located folds of cycles (or, at the outer branch's ends
+    with the linear law, symmetry-breaking pitchforks of cycles, see docs/global_dynamics.md),
+    exact to the solver tolerance. The union of the closed branches, because the brute-force
+    target is the union of the speeds with a high attractor. NaN (Δu_is = 0) when no seed is a
+    periodic orbit on a closed branch: the high attractor is quasi-periodic at every probe speed,
+    or there is none. Also the counts ``n_closed`` and ``n_open`` (traced branches that did not
+    close: they end at a Hopf point or the speed range); both 0: no periodic seed."""
+    from shimmy_ros.analysis.continuation import branch_extremes, closed_branches, continue_cycles
+
+    lo, hi = float(u_range[0]), float(u_range[1])
+    probes = sorted({float(u) for u in u_probe if lo <= float(u) <= hi})
+    if not probes:
+        raise AnalysisError(f"u_probe = {list(u_probe)} m/s: none inside u_range [{lo:g}, {hi:g}] m/s")
+    brs = continue_cycles(cfg, True, (lo, hi), seeds=probes, seed_theta0=list(theta0), from_hopf=False,
+                          ds_max=ds_max)
+    loops = closed_branches(brs)
+    out = {"u_is_min": float("nan"), "u_is_max": float("nan"), "du_is": 0.0, "n_closed": float(len(loops)),
+           "n_open": float(len(brs) - len(loops))}
+    if loops:
+        ext = [branch_extremes(b) for b in loops]
+        out["u_is_min"] = min(e[0] for e in ext)
+        out["u_is_max"] = max(e[1] for e in ext)
+        out["du_is"] = out["u_is_max"] - out["u_is_min"]
+    return out
+
+
+def isola_probe_speeds(rule: TargetRule, speed: float) -> tuple[float, ...]:
+    """The continuation's seed speeds for a map: the brute-force scan ``rule.u_scan`` and ``speed``."""
+    return tuple(sorted(set(rule.u_scan) | {float(speed)}))
 
 
 # ---------------------------------------------------------------------------------------------

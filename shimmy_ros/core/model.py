@@ -115,6 +115,15 @@ def magic_formula(alpha: float, mufz: float, B: float, C: float, E: float) -> fl
 
 
 @njit(cache=True)
+def magic_formula_slope(alpha: float, mufz: float, B: float, C: float, E: float) -> float:
+    """dFmf/dα of :func:`magic_formula` (Eq. 7, outer arctan restored) [N/rad]; ``μF_z B C`` at α = 0."""
+    ba = B * alpha
+    phi = ba - E * (ba - math.atan(ba))
+    dphi = B - E * (B - B / (1.0 + ba * ba))
+    return mufz * math.cos(C * math.atan(phi)) * C / (1.0 + phi * phi) * dphi
+
+
+@njit(cache=True)
 def nes_damping(ey: float, p: np.ndarray) -> float:
     """Damping coefficient of the NES [N s/m]: ``C_NES + m_s δζ_s`` (Eq. 18, 25; ``nes.damping_law``
     linear), plus ``C_2 (|e_y| − e_0)²`` where ``|e_y| > e_0`` for the piecewise-quadratic law."""
@@ -167,8 +176,15 @@ def wheel_deriv(th: float, thd: float, al: float, y: float, yd: float, xc: float
 
 @njit(cache=True)
 def sws_rhs(x: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
-    """SWS with NES, Eq. 1, 6, 17, 18, 25: out = dx/dt for x = [θ, θ', α, y, y']."""
+    """SWS with NES, Eq. 1, 6, 17, 18, 25: out = dx/dt for x = [θ, θ', α, y, y'] (NES on or locked
+    by ``p[P_NESON]``); a 3-element ``x = [θ, θ', α]`` is the SWS without NES (Eq. 1, 6)."""
     u = p[P_U]
+    if x.shape[0] < N_SWS:
+        d0, d1, d2, _, _, _ = wheel_deriv(x[0], x[1], x[2], 0.0, 0.0, u, 0.0, p[P_MUFZ], 0.0, p[P_DREF], p)
+        out[0] = d0
+        out[1] = d1
+        out[2] = d2
+        return
     d0, d1, d2, d3, d4, _ = wheel_deriv(x[0], x[1], x[2], x[3], x[4], u, 0.0, p[P_MUFZ], p[P_NESON],
                                         p[P_DREF], p)
     out[0] = d0
@@ -176,6 +192,48 @@ def sws_rhs(x: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     out[2] = d2
     out[3] = d3
     out[4] = d4
+
+
+@njit(cache=True)
+def sws_jac(x: np.ndarray, p: np.ndarray, J: np.ndarray) -> None:
+    """Analytic Jacobian ∂f/∂x of :func:`sws_rhs` (Eq. 1, 6, 17, 18, 25) into ``J``: 5×5 for
+    ``[θ, θ', α, y, y']`` (NES on, or locked when ``p[P_NESON]`` is 0: ``y'' = lθ''``), 3×3 for
+    ``[θ, θ', α]`` (no NES). The one home of the SWS Jacobian: the shooting kernels
+    (:mod:`shimmy_ros.core.shooting`) and the linear stability (:mod:`shimmy_ros.core.stability`,
+    at x = 0) use it."""
+    d = J.shape[0]
+    u = p[P_U]
+    jw = p[P_JW]
+    s = p[P_SIGMA]
+    for i in range(d):
+        for j in range(d):
+            J[i, j] = 0.0
+    dF = magic_formula_slope(x[2], p[P_MUFZ], p[P_B], p[P_C], p[P_E])
+    J[0, 1] = 1.0
+    J[1, 0] = (-p[P_KW] - p[P_KTY]) / jw
+    J[1, 1] = -(p[P_CW] + p[P_GYRO] * u) / jw
+    J[1, 2] = p[P_D] * dF / jw
+    J[2, 0] = -u / s
+    J[2, 1] = p[P_A] / s
+    J[2, 2] = -u / s
+    if d < N_SWS:
+        return
+    l = p[P_L]
+    J[3, 4] = 1.0
+    if p[P_NESON] > 0.5:
+        ms = p[P_MS]
+        fe, fv = nes_force_partials(x[3] - l * x[0], x[4] - l * x[1], p)
+        J[1, 0] = (-p[P_KW] - p[P_KTY] - l * l * fe) / jw
+        J[1, 1] = (-(p[P_CW] + p[P_GYRO] * u) - l * l * fv) / jw
+        J[1, 3] = l * fe / jw
+        J[1, 4] = l * fv / jw
+        J[4, 0] = l * fe / ms
+        J[4, 1] = l * fv / ms
+        J[4, 3] = -fe / ms
+        J[4, 4] = -fv / ms
+    else:  # locked: y'' = l θ''
+        for j in range(3):
+            J[4, j] = l * J[1, j]
 
 
 @njit(cache=True)

@@ -9,11 +9,15 @@ same RK4 stages are used for all three, so ``M`` is exactly the Jacobian of the 
 The kernels are generic over the system: every kernel takes a system id and calls
 :func:`system_rhs` / :func:`system_jac`, which dispatch to the compiled ``rhs(x, p, out)`` and
 ``jac(x, p, J)`` of that system (an integer dispatch rather than first-class function arguments,
-so that numba caches the compiled kernels on disk). Systems defined here:
+so that numba caches the compiled kernels on disk). Systems:
 
-* ``sws3_*``: the single-wheel system without NES, states ``[θ, θ', α]`` (Eq. 1, 6 with the
-  corrections of :mod:`shimmy_ros.core.model`, whose ``wheel_deriv`` it calls);
-* ``sws5_*``: with NES, ``[θ, θ', α, y, y']`` (Eq. 17-18, 25, and the ``nes.damping_law`` variant);
+* ``sws3``: the single-wheel system without NES, states ``[θ, θ', α]`` (Eq. 1, 6 with the
+  corrections of :mod:`shimmy_ros.core.model`);
+* ``sws5``: with NES, ``[θ, θ', α, y, y']`` (Eq. 17-18, 25, and the ``nes.damping_law`` variant;
+  the parameter vector's NES switch ``P_NESON`` on, as ``sws_params(cfg, u, nes=True)`` sets it).
+
+  Both are the model's own compiled ``sws_rhs`` and ``sws_jac`` (:mod:`shimmy_ros.core.model`,
+  the one home of the SWS equations and their Jacobian; the state dimension selects 3 or 5);
 * ``bautin_*``: the Hopf normal form with a quintic term, ``r' = r(λ + b r² − r⁴)``, ``φ' = ω``,
   whose periodic orbits, periods, multipliers, Hopf point and fold are known in closed form (the
   analytic check of the continuation code); parameters ``[λ, ω, b]``.
@@ -23,109 +27,17 @@ The Jacobians are analytic; tests compare them with finite differences of ``rhs`
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
 from shimmy_ros.core.model import (
-    P_A,
-    P_B,
-    P_C,
-    P_CW,
-    P_D,
-    P_DREF,
-    P_E,
     P_GYRO,
     P_JW,
-    P_KTY,
-    P_KW,
-    P_L,
-    P_MS,
-    P_MUFZ,
     P_SIGMA,
     P_U,
-    nes_force_partials,
-    wheel_deriv,
+    sws_jac,
+    sws_rhs,
 )
-
-
-@njit(cache=True)
-def magic_formula_slope(alpha: float, mufz: float, B: float, C: float, E: float) -> float:
-    """dFmf/dα of ``μF_z sin(C atan(Bα − E(Bα − atan Bα)))`` (Eq. 7, outer arctan restored) [N/rad]."""
-    ba = B * alpha
-    phi = ba - E * (ba - math.atan(ba))
-    dphi = B - E * (B - B / (1.0 + ba * ba))
-    return mufz * math.cos(C * math.atan(phi)) * C / (1.0 + phi * phi) * dphi
-
-
-@njit(cache=True)
-def sws3_rhs(x: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
-    """SWS without NES (Eq. 1, 6): ``x = [θ, θ', α]``."""
-    u = p[P_U]
-    d0, d1, d2, _, _, _ = wheel_deriv(x[0], x[1], x[2], 0.0, 0.0, u, 0.0, p[P_MUFZ], 0.0, p[P_DREF], p)
-    out[0] = d0
-    out[1] = d1
-    out[2] = d2
-
-
-@njit(cache=True)
-def sws3_jac(x: np.ndarray, p: np.ndarray, J: np.ndarray) -> None:
-    u = p[P_U]
-    jw = p[P_JW]
-    s = p[P_SIGMA]
-    dF = magic_formula_slope(x[2], p[P_MUFZ], p[P_B], p[P_C], p[P_E])
-    J[0, 0] = 0.0
-    J[0, 1] = 1.0
-    J[0, 2] = 0.0
-    J[1, 0] = (-p[P_KW] - p[P_KTY]) / jw
-    J[1, 1] = -(p[P_CW] + p[P_GYRO] * u) / jw
-    J[1, 2] = p[P_D] * dF / jw
-    J[2, 0] = -u / s
-    J[2, 1] = p[P_A] / s
-    J[2, 2] = -u / s
-
-
-@njit(cache=True)
-def sws5_rhs(x: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
-    """SWS with NES (Eq. 1, 6, 17-18, 25): ``x = [θ, θ', α, y, y']`` (NES always on)."""
-    u = p[P_U]
-    d0, d1, d2, d3, d4, _ = wheel_deriv(x[0], x[1], x[2], x[3], x[4], u, 0.0, p[P_MUFZ], 1.0, p[P_DREF], p)
-    out[0] = d0
-    out[1] = d1
-    out[2] = d2
-    out[3] = d3
-    out[4] = d4
-
-
-@njit(cache=True)
-def sws5_jac(x: np.ndarray, p: np.ndarray, J: np.ndarray) -> None:
-    u = p[P_U]
-    jw = p[P_JW]
-    s = p[P_SIGMA]
-    l = p[P_L]
-    ms = p[P_MS]
-    ey = x[3] - l * x[0]
-    eyd = x[4] - l * x[1]
-    fe, fv = nes_force_partials(ey, eyd, p)
-    dF = magic_formula_slope(x[2], p[P_MUFZ], p[P_B], p[P_C], p[P_E])
-    for i in range(5):
-        for j in range(5):
-            J[i, j] = 0.0
-    J[0, 1] = 1.0
-    J[1, 0] = (-p[P_KW] - p[P_KTY] - l * l * fe) / jw
-    J[1, 1] = (-(p[P_CW] + p[P_GYRO] * u) - l * l * fv) / jw
-    J[1, 2] = p[P_D] * dF / jw
-    J[1, 3] = l * fe / jw
-    J[1, 4] = l * fv / jw
-    J[2, 0] = -u / s
-    J[2, 1] = p[P_A] / s
-    J[2, 2] = -u / s
-    J[3, 4] = 1.0
-    J[4, 0] = l * fe / ms
-    J[4, 1] = l * fv / ms
-    J[4, 3] = -fe / ms
-    J[4, 4] = -fv / ms
 
 
 @njit(cache=True)
@@ -156,10 +68,8 @@ SYSTEM_IDS = {"sws3": SYS_SWS3, "sws5": SYS_SWS5, "bautin": SYS_BAUTIN}
 @njit(cache=True)
 def system_rhs(sys: int, x: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     """Right-hand side of system ``sys`` (one of :data:`SYSTEM_IDS`); add a system here."""
-    if sys == SYS_SWS3:
-        sws3_rhs(x, p, out)
-    elif sys == SYS_SWS5:
-        sws5_rhs(x, p, out)
+    if sys == SYS_SWS3 or sys == SYS_SWS5:
+        sws_rhs(x, p, out)
     else:
         bautin_rhs(x, p, out)
 
@@ -167,10 +77,8 @@ def system_rhs(sys: int, x: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
 @njit(cache=True)
 def system_jac(sys: int, x: np.ndarray, p: np.ndarray, J: np.ndarray) -> None:
     """Analytic Jacobian ∂f/∂x of system ``sys``."""
-    if sys == SYS_SWS3:
-        sws3_jac(x, p, J)
-    elif sys == SYS_SWS5:
-        sws5_jac(x, p, J)
+    if sys == SYS_SWS3 or sys == SYS_SWS5:
+        sws_jac(x, p, J)
     else:
         bautin_jac(x, p, J)
 

@@ -1,7 +1,8 @@
 """Linear stability at the straight-running equilibrium (Sect. 2.2, 3.1, 4).
 
-* Analytic Jacobians of the SWS (3 states without NES, 5 with) and of the full vehicle (25 states)
-  at θ = α = e_y = 0, v_y = ω_z = ψ = 0, δ_ref = 0 (tests check them against finite differences).
+* Analytic Jacobians of the SWS (3 states without NES, 5 with: the compiled ``model.sws_jac`` at
+  x = 0) and of the full vehicle (25 states, assembled from those wheel blocks) at θ = α = e_y = 0,
+  v_y = ω_z = ψ = 0, δ_ref = 0 (tests check them against finite differences).
 * Characteristic polynomial of the SWS: Eq. 10-11 (``a2, a1, a0``; exact with the restoring tyre
   moment, see :mod:`shimmy_ros.core.model`). With NES, the printed quartic Eq. 21-22 has spurious
   terms, so the polynomial is computed from the Jacobian (``numpy.poly``).
@@ -20,35 +21,21 @@ import numpy as np
 from scipy.optimize import brentq
 
 from shimmy_ros.core.errors import ConfigError
+from shimmy_ros.core.model import P_MUFZ, sws_jac, sws_params
 from shimmy_ros.core.params import Config
 
 OSC_TOL = 1e-6  # |Im λ| [rad/s] below which an eigenvalue counts as real
 
 
 def _wheel_blocks(cfg: Config, u: float, mufz: float, nes: bool) -> np.ndarray:
-    w, t, n = cfg.wheel, cfg.tyre, cfg.nes
-    J = w.J_w
-    c = w.C_w + w.J_wy * w.gamma * u / w.R
-    k = w.k_total
-    Ky = mufz * t.B * t.C
-    d = t.arm(w)
-    s = t.sigma
-    if not nes:
-        return np.array([
-            [0.0, 1.0, 0.0],
-            [-k / J, -c / J, d * Ky / J],
-            [-u / s, t.a / s, -u / s],
-        ])
-    l, ms = n.l, n.m_s
-    cn = n.C_NES + n.m_s * n.delta_zeta_s
-    dk = n.m_s * n.delta_k_s
-    return np.array([
-        [0.0, 1.0, 0.0, 0.0, 0.0],
-        [(-k - l * l * dk) / J, (-c - l * l * cn) / J, d * Ky / J, l * dk / J, l * cn / J],
-        [-u / s, t.a / s, -u / s, 0.0, 0.0],
-        [0.0, 0.0, 0.0, 0.0, 1.0],
-        [l * dk / ms, l * cn / ms, 0.0, -dk / ms, -cn / ms],
-    ])
+    """Jacobian of one wheel at x = 0 with load ``mufz`` [N]: the compiled
+    :func:`shimmy_ros.core.model.sws_jac` (the one home of the SWS Jacobian, also used by the
+    shooting kernels), 5×5 with NES, 3×3 without."""
+    p = sws_params(cfg, u, nes=True)
+    p[P_MUFZ] = mufz
+    J = np.empty((5, 5) if nes else (3, 3))
+    sws_jac(np.zeros(J.shape[0]), p, J)
+    return J
 
 
 def sws_jacobian(cfg: Config, u: float, nes: bool = True) -> np.ndarray:
