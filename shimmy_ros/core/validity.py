@@ -184,10 +184,14 @@ class ValidityChecker:
         """The status of one sample without dwell: (status, reason, β, slip ratio)."""
         lim = self.limits
         beta = math.atan2(v_y, max(abs(u), 1e-9))
-        a = [abs(float(v)) for v in slip_angle]  # 4 values: plain floats are faster than numpy
+        # 4 values: plain floats are faster than numpy
+        a = [abs(v) for v in (slip_angle.tolist() if isinstance(slip_angle, np.ndarray) else map(float, slip_angle))]
         a_max = max(a)
-        i = a.index(a_max)
         ratio = a_max / self.peak.slip_angle if math.isfinite(self.peak.slip_angle) else 0.0
+        if (ratio < min(lim.slip_warn_fraction, 1.0) and a_max <= lim.slip_valid and abs(u * yaw_rate) <= self.a_max
+                and abs(beta) <= min(lim.sideslip_warn, lim.sideslip_max, lim.sideslip_valid)):
+            return Validity.VALID, "", beta, ratio  # the common case, without the rest (NaN fails every test)
+        i = a.index(a_max)
         wheel = ("FL", "FR", "RL", "RR")[i] if len(a) == 4 else str(i)
         if not (math.isfinite(beta) and math.isfinite(sum(a))):
             return Validity.INVALID, "non-finite state", beta, ratio

@@ -208,13 +208,27 @@ class StateEncoder:
     Byte-for-byte the layout rclpy's own serializer produces for WheelStates, NesStates,
     BodyState, PoseStamped, TwistStamped, rosgraph_msgs/Clock and tf2_msgs/TFMessage
     (tests/test_convert_cdr.py deserializes every one with rclpy and compares field by field). It skips building Python
-    message objects, which is most of the cost of publishing at 200 Hz in fast mode.
+    message objects, which is most of the cost of publishing at 200 Hz in fast mode. Each message
+    is written into a buffer made once (the frame names and the CDR padding never change; per
+    cycle only the stamp and the numbers are packed in), then copied out as ``bytes``.
     """
 
     def __init__(self, world_frame: str, body_frame: str) -> None:
         self.world_tail = _header_tail(world_frame)
         self.body_tail = _header_tail(body_frame)
         self.tf_tail = _tf_tail(world_frame, body_frame)
+        wb = _CDR_LE + bytes(8) + self.body_tail
+        ww = _CDR_LE + bytes(8) + self.world_tail
+        tf = _CDR_LE + b"\x01\x00\x00\x00" + bytes(8) + self.tf_tail
+        self._wb, self._ww, self._tf = len(wb), len(ww), len(tf)  # payload offsets
+        self._wheels = bytearray(wb + bytes(8 * 20))
+        self._nes = bytearray(wb + bytes(8 * 12 + 4))
+        self._body = bytearray(ww + bytes(7 * 8 + 1))
+        self._pose = bytearray(ww + bytes(7 * 8))
+        self._tfb = bytearray(tf + bytes(7 * 8))
+        self._twist = bytearray(wb + bytes(6 * 8))
+        self._clock = bytearray(_CDR_LE + bytes(8))
+        self._enabled: tuple[bool, ...] | None = None
 
     @staticmethod
     def _stamp(t: float) -> bytes:
@@ -225,22 +239,47 @@ class StateEncoder:
                nes_l: float, nes_force: np.ndarray, enabled: Sequence[bool], u: float,
                status: int = 0) -> dict[str, bytes]:
         """Bytes per message kind: wheels, nes, body (with ``status``), pose, twist, clock, tf."""
-        st = self._stamp(t)
-        wb = _CDR_LE + st + self.body_tail
-        ww = _CDR_LE + st + self.world_tail
-        ey, eyd = nes_stroke(x, nes_l)
-        psi = float(x[I_PSI])
-        return {
-            "wheels": wb + np.concatenate((x[THETA], x[THETA_RATE], x[ALPHA], lateral_force,
-                                           steer_reference)).tobytes(),
-            "nes": wb + np.concatenate((ey, eyd, nes_force)).tobytes() + bytes(bool(e) for e in enabled),
-            "body": ww + struct.pack("<7dB", u, x[I_VY], x[I_WZ], x[I_X], x[I_Y], wrap_angle(psi), psi, status),
-            "pose": ww + struct.pack("<7d", x[I_X], x[I_Y], 0.0, *yaw_to_quaternion(psi)),
-            "tf": _CDR_LE + b"\x01\x00\x00\x00" + st + self.tf_tail
-                  + struct.pack("<7d", x[I_X], x[I_Y], 0.0, *yaw_to_quaternion(psi)),
-            "twist": wb + struct.pack("<6d", u, x[I_VY], 0.0, 0.0, 0.0, x[I_WZ]),
-            "clock": _CDR_LE + st,
-        }
+        sec, nsec = divmod(int(round(t * 1e9)), 1_000_000_000)
+        pack_stamp = _STAMP.pack_into
+        wheels, nes, body, pose, tf, twist, clock = (self._wheels, self._nes, self._body, self._pose, self._tfb,
+                                                     self._twist, self._clock)
+        for buf in (wheels, nes, body, pose, twist, clock):
+            pack_stamp(buf, 4, sec, nsec)
+        pack_stamp(tf, 8, sec, nsec)
+        # plain floats and struct: for 4-element fields faster than numpy operations
+        xl = x.tolist()
+        th, thd, al = xl[THETA], xl[THETA_RATE], xl[ALPHA]
+        _WHEELS.pack_into(wheels, self._wb, *th, *thd, *al, *_floats(lateral_force),
+                          *_floats(steer_reference))
+        lf = float(nes_l)
+        ey = [y - lf * t_ for y, t_ in zip(xl[NES_Y], th, strict=True)]  # e_y = y − lθ (nes_stroke)
+        eyd = [y - lf * t_ for y, t_ in zip(xl[NES_Y_RATE], thd, strict=True)]
+        _NES.pack_into(nes, self._wb, *ey, *eyd, *_floats(nes_force))
+        en = tuple(enabled)
+        if en != self._enabled:
+            off = self._wb + 96
+            nes[off:off + 4] = bytes(bool(e) for e in en)
+            self._enabled = en
+        vy, wz, px, py, psi = xl[I_VY], xl[I_WZ], xl[I_X], xl[I_Y], xl[I_PSI]
+        qz, qw = math.sin(0.5 * psi), math.cos(0.5 * psi)
+        u = float(u)
+        _BODY.pack_into(body, self._ww, u, vy, wz, px, py, wrap_angle(psi), psi, status)
+        _POSE.pack_into(pose, self._ww, px, py, 0.0, 0.0, 0.0, qz, qw)
+        _POSE.pack_into(tf, self._tf, px, py, 0.0, 0.0, 0.0, qz, qw)
+        _TWIST.pack_into(twist, self._wb, u, vy, 0.0, 0.0, 0.0, wz)
+        return {"wheels": bytes(wheels), "nes": bytes(nes), "body": bytes(body), "pose": bytes(pose),
+                "tf": bytes(tf), "twist": bytes(twist), "clock": bytes(clock)}
+
+
+def _floats(a: np.ndarray | Sequence[float]) -> list[float]:
+    return a.tolist() if isinstance(a, np.ndarray) else [float(v) for v in a]
+
+
+_WHEELS = struct.Struct("<20d")
+_NES = struct.Struct("<12d")
+_BODY = struct.Struct("<7dB")
+_POSE = struct.Struct("<7d")
+_TWIST = struct.Struct("<6d")
 
 
 # --- messages -> arrays -----------------------------------------------------------------------
