@@ -8,23 +8,9 @@
 #   bash scripts/build_msgs.sh           # build if needed
 #   bash scripts/build_msgs.sh --force   # rebuild even if the stamp matches
 set -euo pipefail
-ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-cd "$ROOT"
-
-force=0
-case "${1:-}" in
-  --force) force=1 ;;
-  "") ;;
-  *) echo "usage: $0 [--force]" >&2; exit 2 ;;
-esac
-
-VENV=$ROOT/.venv
-if [ ! -x "$VENV/bin/python" ]; then
-  echo "[build_msgs] no virtual environment at $VENV: run scripts/setup.sh first" >&2
-  exit 1
-fi
-PY=$VENV/bin/python
-COLCON=$VENV/bin/colcon
+# shellcheck source=scripts/_build_common.sh
+. "$(dirname "${BASH_SOURCE[0]}")/_build_common.sh"
+build_start build_msgs "$@"
 
 stamp=$ROOT/install/shimmy_msgs/.msg_defs.sha256
 marker=$ROOT/install/shimmy_msgs/share/ament_index/resource_index/packages/shimmy_msgs
@@ -42,31 +28,25 @@ for _p in "${_prefixes[@]}"; do
   fi
 done
 base_paths=("$ROOT/msg_defs")
+markers=("$marker")
 if [ -z "$system_tf2" ]; then
   base_paths+=("$ROOT/msg_defs/vendor/tf2_msgs")
+  markers+=("$tf2_marker")
 fi
 
-# Stamp: every file of the package except its README, by relative path, plus this script.
+# Stamp: every file of the package except its README, by relative path, plus the build scripts.
 compute_stamp() {
   {
     (cd "$ROOT" && find msg_defs -type f ! -name 'README*' -print0 | LC_ALL=C sort -z \
       | xargs -0 sha256sum)
-    sha256sum "$ROOT/scripts/build_msgs.sh" | cut -d' ' -f1
+    sha256sum "$ROOT/scripts/build_msgs.sh" "$ROOT/scripts/_build_common.sh" | cut -d' ' -f1
     readlink -f "$PY"
     echo "system tf2_msgs: ${system_tf2:-none}"
   } | sha256sum | cut -d' ' -f1
 }
 
-mkdir -p "$ROOT/build"
-# Serialize concurrent invocations (parallel test runs, several shells).
-exec 9>"$ROOT/build/.build_msgs.lock"
-if command -v flock >/dev/null 2>&1; then
-  flock 9
-fi
-
 want=$(compute_stamp)
-if [ "$force" = 0 ] && [ -f "$stamp" ] && [ -f "$marker" ] && [ "$(cat "$stamp")" = "$want" ] \
-    && { [ -n "$system_tf2" ] || [ -f "$tf2_marker" ]; }; then
+if build_current "$stamp" "$want" "${markers[@]}"; then
   echo "[build_msgs] shimmy_msgs is up to date (install/shimmy_msgs)"
   exit 0
 fi
@@ -76,20 +56,9 @@ if [ -n "$system_tf2" ]; then
 else
   echo "[build_msgs] building shimmy_msgs and the vendored tf2_msgs with colcon"
 fi
-start=$(date +%s)
-rm -f "$stamp"
-# The build sees only the venv as underlay (not a previous install/ of this workspace).
-# The venv's bin must come first so that colcon/cmake pick its python.
-env -u PYTHONPATH \
-  PATH="$VENV/bin:$PATH" \
-  VIRTUAL_ENV="$VENV" \
-  AMENT_PREFIX_PATH="$VENV" \
-  CMAKE_PREFIX_PATH="$VENV" \
-  "$COLCON" --log-base "$ROOT/log" build \
-    --base-paths "${base_paths[@]}" \
-    --build-base "$ROOT/build" \
-    --install-base "$ROOT/install" \
-    --event-handlers status- \
-    --cmake-args -DPython3_EXECUTABLE="$PY" -DBUILD_TESTING=OFF
-echo "$want" > "$stamp"
-echo "[build_msgs] done in $(( $(date +%s) - start )) s: install/shimmy_msgs${system_tf2:+}$([ -z "$system_tf2" ] && echo ", install/tf2_msgs")"
+built=install/shimmy_msgs
+[ -n "$system_tf2" ] || built+=", install/tf2_msgs"
+build_colcon "$stamp" "$want" "$built" \
+  --base-paths "${base_paths[@]}" \
+  --event-handlers status- \
+  --cmake-args -DPython3_EXECUTABLE="$PY" -DBUILD_TESTING=OFF

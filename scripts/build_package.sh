@@ -10,56 +10,29 @@
 #   bash scripts/build_package.sh           # build if needed
 #   bash scripts/build_package.sh --force   # rebuild
 set -euo pipefail
-ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-cd "$ROOT"
+# shellcheck source=scripts/_build_common.sh
+. "$(dirname "${BASH_SOURCE[0]}")/_build_common.sh"
+build_start build_package "$@"
 
-force=0
-case "${1:-}" in
-  --force) force=1 ;;
-  "") ;;
-  *) echo "usage: $0 [--force]" >&2; exit 2 ;;
-esac
-
-VENV=$ROOT/.venv
-if [ ! -x "$VENV/bin/python" ]; then
-  echo "[build_package] no virtual environment at $VENV: run scripts/setup.sh first" >&2
-  exit 1
-fi
-PY=$VENV/bin/python
 stamp=$ROOT/install/shimmy_ros/.package.sha256
 marker=$ROOT/install/shimmy_ros/share/ament_index/resource_index/packages/shimmy_ros
 
 compute_stamp() {
   {
-    sha256sum pyproject.toml setup.py setup.cfg package.xml resource/shimmy_ros scripts/build_package.sh
+    sha256sum pyproject.toml setup.py setup.cfg package.xml resource/shimmy_ros scripts/build_package.sh \
+      scripts/_build_common.sh
     (LC_ALL=C ls config/*.yaml launch/*.py)
     readlink -f "$PY"
   } | sha256sum | cut -d' ' -f1
 }
 
-mkdir -p "$ROOT/build"
-exec 9>"$ROOT/build/.build_package.lock"
-if command -v flock >/dev/null 2>&1; then
-  flock 9
-fi
-
 want=$(compute_stamp)
-if [ "$force" = 0 ] && [ -f "$stamp" ] && [ -f "$marker" ] && [ "$(cat "$stamp")" = "$want" ]; then
+if build_current "$stamp" "$want" "$marker"; then
   echo "[build_package] shimmy_ros is up to date (install/shimmy_ros)"
   exit 0
 fi
 echo "[build_package] installing shimmy_ros with colcon (install/shimmy_ros)"
-start=$(date +%s)
-rm -f "$stamp"
-env -u PYTHONPATH \
-  PATH="$VENV/bin:$PATH" \
-  VIRTUAL_ENV="$VENV" \
-  AMENT_PREFIX_PATH="$VENV" \
-  "$VENV/bin/colcon" --log-base "$ROOT/log" build \
-    --paths "$ROOT" \
-    --build-base "$ROOT/build" \
-    --install-base "$ROOT/install" \
-    --symlink-install \
-    --event-handlers status- console_start_end-
-echo "$want" > "$stamp"
-echo "[build_package] done in $(( $(date +%s) - start )) s: install/shimmy_ros"
+build_colcon "$stamp" "$want" install/shimmy_ros \
+  --paths "$ROOT" \
+  --symlink-install \
+  --event-handlers status- console_start_end-
