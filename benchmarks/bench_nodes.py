@@ -187,10 +187,13 @@ def bench_fast(env: dict[str, str], log: Path, duration: float) -> None:
         lis.spin_while(lambda: True, 0.3)
         sim.finish()
         n = int(duration * 200) + 1
-        got = {k.rsplit("/", 1)[-1]: len(v) for k, v in lis.arrivals.items()}
-        frac = min(got.values()) / n
+        m = re.search(r"pose/twist/tf at ([0-9.]+) Hz", sim.output())  # pose_rate (the node's ready line)
+        n_pose = int(round(duration * float(m.group(1)))) + 1 if m else n
+        want = {k: n_pose if k in ("/chassis/pose", "/chassis/twist") else n for k in lis.arrivals}
+        frac = min(len(v) / want[k] for k, v in lis.arrivals.items())
         print(f"   (b) one subscriber of every topic: real-time factor {node_rtf(sim.output()):6.1f}x   "
-              f"(subscriber got {frac * 100:.0f}% of the {n} messages per topic; keep-all, raw)")
+              f"(subscriber got {frac * 100:.0f}% of the messages of each topic: {n} per state topic, {n_pose} "
+              "per pose/twist; keep-all, raw)")
     finally:
         lis.close()
 
@@ -316,8 +319,10 @@ def bench_suite(env: dict[str, str], log: Path, duration: float, sync: str) -> d
     r = Recording(next(bag.iterdir()))
     n_state = int(round(duration * 200)) + 1
     n_cmd = int(round(duration * 50)) + 1
+    m = re.search(r"pose/twist/tf at ([0-9.]+) Hz", out)  # the node's pose_rate (its ready line)
+    n_pose = int(round(duration * float(m.group(1)))) + 1 if m else n_state
     expected = {"/chassis/wheel_states": n_state, "/chassis/nes_states": n_state, "/chassis/body_state": n_state,
-                "/chassis/pose": n_state, "/chassis/twist": n_state, "/clock": n_state, "/tf": n_state,
+                "/chassis/pose": n_pose, "/chassis/twist": n_pose, "/clock": n_state, "/tf": n_pose,
                 "/steering/command": n_cmd, "/shimmy/estimate": int(round(duration * 10)) + 1}
     got = {k: (r.message_count(k) if k in r.topics() else 0) for k in expected}
     lost = sum(int(m) for m in re.findall(r"middleware reports (\d+) lost", rec_out))

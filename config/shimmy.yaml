@@ -9,6 +9,7 @@ chassis_sim:
     # --- node settings of chassis_sim (not model keys; see docs/nodes.md) ---------------------
     mode: "realtime"  # 'realtime' (paced to the wall clock) or 'fast' (as fast as possible)
     publish_rate: 200.0  # state topics, simulation time; rounded to whole RK4 steps [Hz]
+    pose_rate: 50.0  # /chassis/pose, /chassis/twist, /tf: every round(publish_rate / pose_rate)-th state [Hz]
     clock_rate: 200.0  # /clock, simulation time, at most publish_rate [Hz]
     max_real_time_factor: 0.0  # fast mode: cap on simulated/wall time, 0 = no cap
     command_timeout: 0.5  # steering command stale after this much simulation time since reception [s]

@@ -55,6 +55,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PARAMS = str(ROOT / "config" / "shimmy.yaml")
 RTF = 4.0
 RATE = 100.0
+POSE_RATE = 50.0  # pose_rate of config/shimmy.yaml
 SHIMMY_HZ = 6.26
 TOPICS: dict[str, type] = {
     "/chassis/wheel_states": WheelStates, "/chassis/nes_states": NesStates, "/chassis/body_state": BodyState,
@@ -162,14 +163,20 @@ def test_topics_rates_and_contents(suite: Suite) -> None:
     p.wait_until(lambda: len(p.msgs("/steering/command")) > 20 and len(p.estimates()) > 5
                  and p.diag("steer_by_wire") is not None and p.diag("shimmy_estimator") is not None, 30.0,
                  "commands, estimates and diagnostics of the followers")
-    for name in ("/chassis/wheel_states", "/chassis/nes_states", "/chassis/body_state", "/chassis/pose",
-                 "/chassis/twist"):
+    # the geometry_msgs mirrors at pose_rate (config/shimmy.yaml: 50 Hz = every 2nd state at 100 Hz)
+    for name, rate in (("/chassis/wheel_states", RATE), ("/chassis/nes_states", RATE), ("/chassis/body_state", RATE),
+                       ("/chassis/pose", POSE_RATE), ("/chassis/twist", POSE_RATE)):
         m = p.msgs(name)
         s = _stamps(m)
         d = np.diff(s)
-        assert s.size > 3.5 * RATE, name
-        assert np.mean(np.abs(d - 1 / RATE) < 1e-9) > 0.99, f"{name}: stamps not every {1 / RATE} s"
+        assert s.size > 3.5 * rate, name
+        assert np.mean(np.abs(d - 1 / rate) < 1e-9) > 0.99, f"{name}: stamps not every {1 / rate} s"
         assert s[0] <= 0.02, f"{name}: first stamp {s[0]}"  # wait_for_subscribers: seen from t = 0
+    # the same state in both: each pose is the body state with its stamp
+    bodies = {round(stamp_to_seconds(b.header.stamp), 6): b for _, b in list(p.msgs("/chassis/body_state"))}
+    for _, pose in list(p.msgs("/chassis/pose"))[:50]:
+        b = bodies.get(round(stamp_to_seconds(pose.header.stamp), 6))
+        assert b is not None and (pose.pose.position.x, pose.pose.position.y) == (b.x, b.y)
     clock = np.array([stamp_to_seconds(m.clock) for _, m in p.msgs("/clock")])
     assert np.all(np.diff(clock) > 0) and np.median(np.diff(clock)) == pytest.approx(0.02)
     # (the cap on the real-time factor: test_no_nonfinite_or_diverged_state_was_published, over the

@@ -3,15 +3,17 @@
 The node owns the simulation time. It integrates the full vehicle with NES
 (:class:`~shimmy_ros.core.integrate.VehicleStepper`, fixed-step RK4 at ``simulation.dt``) in
 cycles of one publish period (``round(1 / (publish_rate · dt))`` steps), publishes the state
-stamped with the simulation time, and ``/clock``:
+stamped with the simulation time (the geometry_msgs mirrors ``/chassis/pose``, ``/chassis/twist``
+and ``/tf`` with every ``round(publish_rate / pose_rate)``-th state), and ``/clock``:
 
 * ``mode: realtime`` — cycles follow a monotonic-clock deadline schedule ``t0 + k·period`` (no
   drift); between cycles the executor serves subscriptions, services and parameters until the
   next deadline. A cycle later than its deadline by more than one period is an *overrun*; when
   the node falls more than 0.25 s behind, the schedule is re-anchored (a *resync*), i.e. the
   simulation runs slower than real time instead of bursting.
-* ``mode: fast`` — no timers: the loop advances, publishes and runs every ready callback every
-  2 ms of wall time, as fast as possible or capped at ``max_real_time_factor``.
+* ``mode: fast`` — no timers: the loop advances and publishes as fast as possible or capped at
+  ``max_real_time_factor``; steering commands are taken from their subscription every cycle, the
+  other callbacks (services, parameters, events) run every 10 ms of wall time (``FAST_SERVE_PERIOD``).
 
 Steering command (``/steering/command``) policy, see :class:`~shimmy_ros.core.steering.CommandGate`:
 non-finite or ``|δ| > steer_limit`` commands are refused, counted, logged and reported on
@@ -81,8 +83,12 @@ MIN_CAP = 0.01  # smallest max_real_time_factor other than 0 (no cap)
 NODE_SPECS: tuple[ParamSpec, ...] = (
     node_spec("mode", "realtime", "", "'realtime': paced to the wall clock; 'fast': as fast as possible "
               "(or up to max_real_time_factor)", kind="choice", choices=MODES, runtime=False),
-    node_spec("publish_rate", 200.0, "Hz", "rate (simulation time) of every state topic, at most "
+    node_spec("publish_rate", 200.0, "Hz", "rate (simulation time) of the state topics (wheel, NES, body), at most "
               "1/simulation.dt; rounded to a whole number of integration steps", MIN_RATE, MAX_RATE),
+    node_spec("pose_rate", 50.0, "Hz", "rate (simulation time) of the geometry_msgs mirror topics /chassis/pose, "
+              "/chassis/twist and /tf (RViz, Foxglove need no more; the shimmy_msgs state topics carry the same "
+              "values at publish_rate): every round(publish_rate / pose_rate)-th state, at most every state",
+              MIN_RATE, MAX_RATE),
     node_spec("clock_rate", 200.0, "Hz", "rate (simulation time) of /clock, at most 1/simulation.dt; rounded to a "
               "whole number of integration steps", MIN_RATE, MAX_RATE),
     node_spec("max_real_time_factor", 0.0, "", "fast mode: cap on simulated/wall time (0: no cap; a cap is at "
@@ -151,15 +157,20 @@ TOPICS = (
     ("/chassis/wheel_states", "shimmy_msgs/msg/WheelStates", "publish_rate"),
     ("/chassis/nes_states", "shimmy_msgs/msg/NesStates", "publish_rate"),
     ("/chassis/body_state", "shimmy_msgs/msg/BodyState", "publish_rate"),
-    ("/chassis/pose", "geometry_msgs/msg/PoseStamped", "publish_rate"),
-    ("/chassis/twist", "geometry_msgs/msg/TwistStamped", "publish_rate"),
-    ("/tf", "tf2_msgs/msg/TFMessage", "publish_rate"),
+    ("/chassis/pose", "geometry_msgs/msg/PoseStamped", "pose_rate"),
+    ("/chassis/twist", "geometry_msgs/msg/TwistStamped", "pose_rate"),
+    ("/tf", "tf2_msgs/msg/TFMessage", "pose_rate"),
     ("/clock", "rosgraph_msgs/msg/Clock", "clock_rate"),
     ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "1/diagnostics_period (wall clock) and at once on "
      "a validity change"),
 )
 MAX_LAG = 0.25  # s behind schedule before a real-time resync
-FAST_SPIN_PERIOD = 2e-3  # s of wall time between executor passes in fast mode
+FAST_SPIN_PERIOD = 2e-3  # s of wall time between executor passes while waiting for lock-step followers
+# fast mode: s of wall time between executor passes (services, parameters, QoS events) while the
+# simulation runs; steering commands and acks are taken straight from their subscriptions every
+# cycle / wait (an executor pass costs ≈ 0.1 ms of Python, half the cost of a 200 Hz cycle)
+FAST_SERVE_PERIOD = 10e-3
+DISCOVER_PERIOD = 0.5  # s of wall time between graph queries for new followers' ack topics
 WAIT_SETTLE = 0.5  # s the wait_for_subscribers condition must hold before the start
 
 
@@ -170,6 +181,7 @@ class SimSettings:
     mode: str
     sync: str
     publish_rate: float
+    pose_rate: float
     clock_rate: float
     max_real_time_factor: float
     command_timeout: float
@@ -186,6 +198,7 @@ class SimSettings:
     validity_reset_delay: float
     steps_per_publish: int
     steps_per_clock: int
+    pose_every: int  # /chassis/pose, /chassis/twist, /tf with every pose_every-th state publication
 
 
 def build(values: Mapping[str, Any]) -> tuple[Config, SimSettings]:
@@ -203,7 +216,8 @@ def build(values: Mapping[str, Any]) -> tuple[Config, SimSettings]:
                           f"[{MIN_CAP:g}, 1e+06]")
     spp = max(1, round(1.0 / (node["publish_rate"] * dt)))
     spc = max(1, round(1.0 / (node["clock_rate"] * dt)))
-    return cfg, SimSettings(steps_per_publish=spp, steps_per_clock=spc, **node)
+    every = max(1, round(1.0 / (spp * dt * node["pose_rate"])))
+    return cfg, SimSettings(steps_per_publish=spp, steps_per_clock=spc, pose_every=every, **node)
 
 
 class ChassisSim(ParameterNode):
@@ -248,6 +262,8 @@ class ChassisSim(ParameterNode):
         self.lockstep_waits = 0
         self.lockstep_wait_s = 0.0  # wall time spent waiting for followers
         self.lockstep_held_by: dict[str, int] = {}  # follower -> wait passes it held
+        self._next_spin = 0.0  # monotonic time of the next executor pass (fast mode)
+        self._next_discover = 0.0  # monotonic time of the next graph query for ack topics (lock-step)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(Kick, "~/kick", self._on_kick)
 
@@ -255,6 +271,7 @@ class ChassisSim(ParameterNode):
 
         # statistics
         self.cycles = 0
+        self._states_published = 0  # state publications so far (the mirror topics go with every pose_every-th)
         self.overruns = 0
         self.resyncs = 0
         self._period_recoveries = 0
@@ -287,7 +304,8 @@ class ChassisSim(ParameterNode):
         rate = 1.0 / (st.steps_per_publish * cfg.simulation.dt)
         cap = f", cap {st.max_real_time_factor:g}x" if st.mode == "fast" and st.max_real_time_factor else ""
         return (f"ready: mode {st.mode}{cap}, u = {self.vehicle.speed:g} m/s, dt = {cfg.simulation.dt * 1e3:g} ms, "
-                f"state topics at {rate:g} Hz ({st.steps_per_publish} steps), /clock at "
+                f"state topics at {rate:g} Hz ({st.steps_per_publish} steps), pose/twist/tf at "
+                f"{rate / st.pose_every:g} Hz, /clock at "
                 f"{1.0 / (st.steps_per_clock * cfg.simulation.dt):g} Hz, NES {nes}, "
                 f"initial steer angle {list(cfg.simulation.initial_steer_angle)} rad"
                 + (f", duration {st.duration:g} s" if st.duration else ""))
@@ -441,9 +459,11 @@ class ChassisSim(ParameterNode):
         self._pub_times.append(time.monotonic())
         self.pub_nes.publish(b["nes"])
         self.pub_body.publish(b["body"])
-        self.pub_pose.publish(b["pose"])
-        self.pub_twist.publish(b["twist"])
-        self.pub_tf.publish(b["tf"])
+        if self._states_published % self.st.pose_every == 0:  # pose_rate (from the initial state on)
+            self.pub_pose.publish(b["pose"])
+            self.pub_twist.publish(b["twist"])
+            self.pub_tf.publish(b["tf"])
+        self._states_published += 1
         if clock:
             self.pub_clock.publish(b["clock"])
 
@@ -518,6 +538,7 @@ class ChassisSim(ParameterNode):
         timing: dict[str, Any] = {"mode": st.mode, "real_time_factor": rtf, "cycles": self.cycles,
                                   "cpu_percent": 100.0 * cpu_frac,
                                   "publish_rate": 1.0 / (st.steps_per_publish * self.cfg.simulation.dt),
+                                  "pose_rate": 1.0 / (st.steps_per_publish * st.pose_every * self.cfg.simulation.dt),
                                   "clock_rate": 1.0 / (st.steps_per_clock * self.cfg.simulation.dt),
                                   "overruns": self.overruns, "resyncs": self.resyncs}
         if st.mode == "fast":
@@ -726,7 +747,7 @@ class ChassisSim(ParameterNode):
         liveliness events are served every FAST_SPIN_PERIOD while waiting)."""
         hub, barrier = self.hub, self.hub.barrier
         t_ns = lockstep.to_ns(self.sim_time)
-        if not barrier.holds(t_ns):  # granted: nothing to take (the executor takes acks every 2 ms)
+        if not barrier.holds(t_ns):  # granted: nothing to take (acks are taken when it holds)
             return
         hub.take()
         if not barrier.waiting_for(t_ns):
@@ -735,7 +756,9 @@ class ChassisSim(ParameterNode):
         subs = [*hub.subs.values(), self._cmd_sub]
         first = t_ns == 0
         start = time.monotonic()
-        next_spin = next_poll = start
+        # no executor pass at the start of a wait: the acks come through the wait set at once, an
+        # executor pass only every FAST_SPIN_PERIOD of waiting (services, parameters, events)
+        next_spin = min(self._next_spin, start + FAST_SPIN_PERIOD)
         while not stop and rclpy.ok():
             lockstep.take_and_dispatch(self._cmd_sub)
             hub.take()
@@ -749,10 +772,11 @@ class ChassisSim(ParameterNode):
             if now >= next_spin:
                 spin_ready(executor)
                 next_spin = now + FAST_SPIN_PERIOD
-            if now >= next_poll:  # new ack topics (a follower started later joins with its first ack)
+                self._next_spin = now + FAST_SERVE_PERIOD
+            if now >= self._next_discover:  # new ack topics (a follower started later joins with its first ack)
                 if hub.discover():
                     subs = [*hub.subs.values(), self._cmd_sub]
-                next_poll = now + 0.5
+                self._next_discover = now + DISCOVER_PERIOD
             if now >= self._next_diag:
                 self.publish_diagnostics(now)
             if first and now - start > self.st.wait_timeout:
@@ -766,8 +790,9 @@ class ChassisSim(ParameterNode):
             lockstep.wait_any(subs, self.context, min(FAST_SPIN_PERIOD, max(next_spin - now, 1e-4)))
 
     def _run_fast(self, executor: Executor, stop: StopFlag) -> None:
-        next_spin = 0.0
+        self._next_spin = 0.0
         wall0, sim0 = time.monotonic(), self.sim_time
+        cmd_sub = self._cmd_sub
         while not stop and not self.done and rclpy.ok():
             if self._reschedule:
                 wall0, sim0 = time.monotonic(), self.sim_time
@@ -776,6 +801,7 @@ class ChassisSim(ParameterNode):
                 self._hold(executor, stop)
                 if stop:
                     break
+            lockstep.take_and_dispatch(cmd_sub)  # the commands that arrived: in force from this cycle on
             self.cycle()
             now = time.monotonic()
             cap = self.st.max_real_time_factor
@@ -788,10 +814,10 @@ class ChassisSim(ParameterNode):
                     while now < target and not stop and not self._reschedule:  # a new cap applies now
                         executor.spin_once(timeout_sec=min(target - now, 0.1))
                         now = time.monotonic()
-                    next_spin = now + FAST_SPIN_PERIOD
-            if now >= next_spin:
+                    self._next_spin = now + FAST_SERVE_PERIOD
+            if now >= self._next_spin:
                 spin_ready(executor)
-                next_spin = now + FAST_SPIN_PERIOD
+                self._next_spin = now + FAST_SERVE_PERIOD
             if now >= self._next_diag:
                 self.publish_diagnostics(now)
 

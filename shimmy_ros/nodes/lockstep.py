@@ -298,22 +298,28 @@ class Drain:
 def take_and_dispatch(sub: Any, limit: int = 1000) -> int:
     """Take the messages waiting in ``sub`` and run its callback on each, as the executor would
     (with the MessageInfo if the callback takes it); returns how many."""
+    n = 0
+    handle = sub.handle
+    with handle:
+        taken = handle.take_message(sub.msg_type, sub.raw)
+    if taken is None:  # the common case, once per cycle: nothing waiting
+        return 0
     from rclpy.subscription import Subscription
 
-    n = 0
     with_info = sub._callback_type == Subscription.CallbackType.WithMessageInfo
-    while n < limit:
-        with sub.handle:
-            taken = sub.handle.take_message(sub.msg_type, sub.raw)
-        if taken is None:
-            break
+    while True:
         msg, info = taken
         if with_info:
             sub.callback(msg, info)
         else:
             sub.callback(msg)
         n += 1
-    return n
+        if n >= limit:
+            return n
+        with handle:
+            taken = handle.take_message(sub.msg_type, sub.raw)
+        if taken is None:
+            return n
 
 
 def wait_any(subs: Iterable[Any], context: Any, timeout: float) -> None:
