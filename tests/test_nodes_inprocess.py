@@ -207,3 +207,40 @@ def test_steer_by_wire_node_commands_at_its_rate(ctx: Context) -> None:
     # the cmd_vel is older than cmd_vel_timeout (1 s) from t = 1 s on: zero demand, the filtered
     # reference decays to 0
     assert np.max(np.abs(sent[-1].steer_reference)) < 1e-3
+
+
+def test_pose_rate_publishes_the_mirror_topics_with_every_nth_state(ctx: Context) -> None:
+    """/chassis/pose, /chassis/twist and /tf go with every round(publish_rate / pose_rate)-th state
+    (from the initial state on), each the state of the body state with the same stamp; pose_rate
+    is runtime-settable (at or above publish_rate: every state) and range-checked."""
+    from geometry_msgs.msg import PoseStamped, TwistStamped
+    from rclpy.serialization import deserialize_message
+    from tf2_msgs.msg import TFMessage
+
+    node = _chassis(ctx, **{"nes.enabled": [False] * 4, "publish_rate": 200.0, "pose_rate": 50.0})
+    sent: dict[str, list[bytes]] = {"body": [], "pose": [], "twist": [], "tf": []}
+    try:
+        for k in sent:
+            getattr(node, f"pub_{k}").publish = sent[k].append
+        node._publish()  # the initial state
+        for _ in range(8):
+            node.cycle()
+        assert [len(sent[k]) for k in ("body", "pose", "twist", "tf")] == [9, 3, 3, 3]
+        bodies = [deserialize_message(b, msgs.BodyState) for b in sent["body"]]
+        poses = [deserialize_message(b, PoseStamped) for b in sent["pose"]]
+        twists = [deserialize_message(b, TwistStamped) for b in sent["twist"]]
+        tfs = [deserialize_message(b, TFMessage) for b in sent["tf"]]
+        for i, pose, tw, tf in zip((0, 4, 8), poses, twists, tfs, strict=True):
+            b = bodies[i]
+            assert pose.header.stamp == b.header.stamp == tw.header.stamp == tf.transforms[0].header.stamp
+            assert (pose.pose.position.x, pose.pose.position.y) == (b.x, b.y)
+            assert tw.twist.angular.z == b.yaw_rate
+        res = node.set_parameters([Parameter("pose_rate", value=500.0)])[0]
+        assert res.successful and node.st.pose_every == 1
+        for _ in range(3):
+            node.cycle()
+        assert [len(sent[k]) for k in ("body", "pose", "twist", "tf")] == [12, 6, 6, 6]
+        res = node.set_parameters([Parameter("pose_rate", value=0.5)])[0]
+        assert not res.successful and "pose_rate" in res.reason and "[1, 2000] Hz" in res.reason
+    finally:
+        node.destroy_node()
