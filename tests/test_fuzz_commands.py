@@ -8,12 +8,18 @@
 * A second chassis_sim on the domain refuses to start (exit 2, one line naming the topics and
   the other publisher); one in its own namespace with ``allow_other_publishers:=true`` runs,
   publishes /car2/chassis/wheel_states, and the shared /clock is reported as ERROR
-  (``chassis_sim: graph``).
+  (``chassis_sim: graph``, on its own /car2/diagnostics and on the first one's /diagnostics).
+
+The second and the namespaced simulations start right after the first is up, so their start-ups
+overlap the burst; every wait ends on what arrived (matches, diagnostics, exit), not on a sleep.
+``SHIMMY_FUZZ_LONG=1`` sends 50,000 commands.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import signal
 import time
 from collections.abc import Callable
 from typing import Any
@@ -29,9 +35,10 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.fuzz]
 
-N_SENT = 10_000
+LONG = os.environ.get("SHIMMY_FUZZ_LONG", "") not in ("", "0")
+N_SENT = 50_000 if LONG else 10_000
 RATE = 5000.0
 
 
@@ -58,13 +65,22 @@ def test_burst_losses_and_malformed_payloads_are_counted_and_a_second_sim_refuse
     node = rclpy.create_node("burst_test", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
+    second = car2 = None
     try:
-        diag: list[DiagnosticArray] = []
+        diag: list[DiagnosticArray] = []  # the first simulation's (the second one refuses before it publishes)
+        diag2: list[DiagnosticArray] = []  # the namespaced one's, remapped to /car2/diagnostics
         node.create_subscription(DiagnosticArray, "/diagnostics", diag.append, 100)
+        node.create_subscription(DiagnosticArray, "/car2/diagnostics", diag2.append, 100)
         pub = node.create_publisher(msgs.SteeringCommand, "/steering/command",
                                     QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                                                reliability=ReliabilityPolicy.RELIABLE))
         assert _spin_until(ex, lambda: pub.get_subscription_count() > 0 and bool(diag), 120), sim.output()
+
+        # the second simulations start now: their start-ups overlap the burst and its accounting
+        second = start_ros_python(["-m", "shimmy_ros.nodes.chassis_sim"], name="second", stop_timeout=30.0)
+        car2 = start_ros_python(["-m", "shimmy_ros.nodes.chassis_sim", "--ros-args", "-r", "__ns:=/car2",
+                                 "-r", "/diagnostics:=/car2/diagnostics", "-p", "allow_other_publishers:=true",
+                                 "-p", "diagnostics_period:=0.5"], name="car2", stop_timeout=30.0)
 
         msg = msgs.SteeringCommand()
         truncated = serialize_message(msg)[:20]
@@ -81,12 +97,7 @@ def test_burst_losses_and_malformed_payloads_are_counted_and_a_second_sim_refuse
             ahead = (i + 1) / RATE - (time.perf_counter() - t0)
             if ahead > 0:
                 time.sleep(ahead)
-
-        # the second simulations start now (their start-up overlaps the wait below)
-        second = start_ros_python(["-m", "shimmy_ros.nodes.chassis_sim"], name="second", stop_timeout=30.0)
-        car2 = start_ros_python(["-m", "shimmy_ros.nodes.chassis_sim", "--ros-args", "-r", "__ns:=/car2",
-                                 "-p", "allow_other_publishers:=true", "-p", "diagnostics_period:=0.5"],
-                                name="car2", stop_timeout=30.0)
+        rate = N_SENT / (time.perf_counter() - t0)
         n_diag = len(diag)
 
         def accounted() -> bool:
@@ -99,9 +110,6 @@ def test_burst_losses_and_malformed_payloads_are_counted_and_a_second_sim_refuse
         assert _spin_until(ex, accounted, 120), (_status(diag, "chassis_sim: steering command")[-1:], sim.output())
         level, text, v = _status(diag, "chassis_sim: steering command")[-1]
         taken, gaps = int(v["taken"]), int(v["lost_sequence_gaps"])
-        print(f"burst: sent {N_SENT} at {RATE:g}/s ({n_trunc} truncated, {n_nan} NaN): taken {taken}, "
-              f"sequence gaps {gaps}, lost events {v['lost_middleware_events']}, malformed {v['malformed']}, "
-              f"to the gate {v['received']}")
         assert v["sequence_numbers"] == "yes" and v["queue_depth"] == "100" and v["publishers_seen"] == "1"
         assert int(v["lost_before_node"]) >= gaps
         # what reached the node: each truncated payload counted as malformed, the rest went to the gate
@@ -120,19 +128,31 @@ def test_burst_losses_and_malformed_payloads_are_counted_and_a_second_sim_refuse
         assert len(lines) == 1 and "another publisher of /chassis/" in lines[0] and "/chassis_sim" in lines[0], lines
         assert "Traceback" not in second.output()
 
-        # a deliberate second vehicle in its own namespace: runs, its topics are its own
+        # a deliberate second vehicle in its own namespace: runs, its topics are its own, and the
+        # shared /clock is an ERROR on both vehicles' diagnostics
+
+        def clock_error(arrays: list[DiagnosticArray]) -> bool:
+            return any(lv == 2 and "/clock" in t for lv, t, _ in _status(arrays, "chassis_sim: graph"))
 
         def car2_up() -> bool:
             names = dict(node.get_topic_names_and_types())
-            graph = _status(diag[n_diag:], "chassis_sim: graph")
-            return "/car2/chassis/wheel_states" in names and any(lv == 2 and "/clock" in t for lv, t, _ in graph)
+            return "/car2/chassis/wheel_states" in names and clock_error(diag2) and clock_error(diag[n_diag:])
 
-        assert _spin_until(ex, car2_up, 180), (car2.output(), _status(diag[n_diag:], "chassis_sim: graph")[-2:])
+        assert _spin_until(ex, car2_up, 180), (car2.output(), _status(diag2, "chassis_sim: graph")[-2:],
+                                              _status(diag[n_diag:], "chassis_sim: graph")[-2:])
         infos = node.get_publishers_info_by_topic("/chassis/wheel_states")
         assert len(infos) == 1, infos  # the namespaced vehicle does not publish on the first one's topics
-        assert car2.stop() == 0, car2.output()
+        assert not _status(diag2, "chassis_sim: steering command")[-1][2]["taken"].strip("0"), "car2 took commands"
+        print(f"\ncommand fuzz: sent {N_SENT} at {rate:.0f}/s ({n_trunc} truncated, {n_nan} NaN): taken {taken} + "
+              f"sequence gaps {gaps} = {taken + gaps} (exact), lost events {v['lost_middleware_events']}, malformed "
+              f"{v['malformed']}, to the gate {v['received']}, refused non-finite {v['refused_nonfinite']}; "
+              f"second chassis_sim refused (exit {rc}); /car2 runs, shared /clock an ERROR")
     finally:
         ex.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+        for proc in (car2, sim):  # both stop at once (each flushes to its readers)
+            if proc is not None:
+                proc.send_signal(signal.SIGINT)
+    assert car2 is not None and car2.stop() == 0, car2.output()
     assert sim.stop() == 0, sim.output()

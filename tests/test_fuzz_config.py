@@ -7,7 +7,9 @@ numbers, unicode, the ROS section forms) goes through :func:`load_config`; it mu
 limit ...) fails the test. A sample goes through the ``shimmy`` command line (exit 2, one stderr
 line) and through a node's ``--params-file`` start-up (rcl's own parser; exit 2, one line).
 
-The default run (~400 files) takes a few seconds; ``SHIMMY_FUZZ_LONG=1`` runs 20x as many.
+The default run (400 files, loaded once per module and shared by the tests; 4 ``--params-file``
+start-ups, run concurrently) takes a few seconds; ``SHIMMY_FUZZ_LONG=1`` runs 20x as many files,
+10x the command-line sample and 10 ``--params-file`` files (the 6 fixed ones and 4 generated).
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ import pytest
 
 from shimmy_ros.core.errors import ConfigError
 from shimmy_ros.core.params import Config, load_config, parse_set
+
+pytestmark = pytest.mark.fuzz
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = (ROOT / "config" / "shimmy.yaml").read_bytes()
@@ -189,29 +193,47 @@ def _outcome(path: Path) -> Config | str:
         return str(err)
 
 
+Outcomes = list[tuple[str, Path, bytes, Config | str | BaseException]]
+
+
+@pytest.fixture(scope="module")
+def outcomes(tmp_path_factory: pytest.TempPathFactory) -> Outcomes:
+    """Every generated file written and loaded once for the module: (mutation, file, bytes, result),
+    the result a Config, the ConfigError text, or the other exception (which the tests fail on)."""
+    tmp = tmp_path_factory.mktemp("fuzz_config")
+    out: Outcomes = []
+    for k, (name, data) in enumerate(mutations(N_FILES)):
+        f = tmp / f"m{k:05d}_{name}.yaml"
+        f.write_bytes(data)
+        try:
+            result: Config | str | BaseException = _outcome(f)
+        except Exception as err:  # noqa: BLE001 - reported by the test
+            result = err
+        out.append((name, f, data, result))
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # tests
 
 
-def test_every_mutation_gives_a_config_or_one_line(tmp_path: Path) -> None:
+def test_every_mutation_gives_a_config_or_one_line(outcomes: Outcomes) -> None:
     counts: dict[str, list[int]] = {}
-    for k, (name, data) in enumerate(mutations(N_FILES)):
-        f = tmp_path / f"m{k:05d}_{name}.yaml"
-        f.write_bytes(data)
-        try:
-            result = _outcome(f)
-        except Exception as err:  # noqa: BLE001 - the point of the test
-            pytest.fail(f"{f.name}: {type(err).__name__}: {str(err)[:300]}\n--- file head:\n{data[:300]!r}")
+    for name, f, data, result in outcomes:
+        if isinstance(result, BaseException):
+            pytest.fail(f"{f.name}: {type(result).__name__}: {str(result)[:300]}\n--- file head:\n{data[:300]!r}")
         ok = isinstance(result, Config)
         counts.setdefault(name, [0, 0])[0 if ok else 1] += 1
-        if not ok:
+        if isinstance(result, str):
             assert "\n" not in result and "\r" not in result, f"{f.name}: not one line: {result!r}"
             assert f.name in result, f"{f.name}: message does not name the file: {result}"
             assert len(result) < 600, result
-    print(f"config fuzz: {N_FILES} files, (valid, refused) per mutation: {counts}")
+    valid = sum(ok for ok, _ in counts.values())
+    print(f"\nconfig fuzz (seed {SEED}): {len(outcomes)} files, {valid} valid, {len(outcomes) - valid} refused "
+          f"with one line, 0 other exceptions; (valid, refused) per mutation: {counts}")
     # each mutation kind produced refusals (the generator works) and the whole set some configs
     assert all(refused > 0 for _ok, refused in counts.values()), counts
-    assert sum(ok for ok, _ in counts.values()) > 0, counts
+    assert valid > 0, counts
 
 
 @pytest.mark.parametrize("text, fragment", [
@@ -260,38 +282,25 @@ def test_set_values_are_parsed_safely() -> None:
 CLI_SAMPLE = 12
 
 
-def test_cli_sample_exits_2_with_one_line(tmp_path: Path) -> None:
+def test_cli_sample_exits_2_with_one_line(outcomes: Outcomes, capsys: pytest.CaptureFixture[str]) -> None:
     """`shimmy config --config FILE` on refused mutations: status 2, exactly one stderr line."""
-    refused = []
-    for k, (name, data) in enumerate(mutations(N_FILES)):
-        f = tmp_path / f"c{k:05d}_{name}.yaml"
-        f.write_bytes(data)
-        if not isinstance(_outcome(f), Config):
-            refused.append(f)
+    from shimmy_ros.cli import main
+
+    refused = [f for _name, f, _data, result in outcomes if isinstance(result, str)]
     rng = random.Random(SEED + 1)
     sample = rng.sample(refused, min(CLI_SAMPLE * (10 if LONG else 1), len(refused)))
-    # one interpreter for the sample (start-up cost), each file through cli.main as `shimmy` runs it
-    code = (
-        "import sys, io, contextlib\n"
-        "from shimmy_ros.cli import main\n"
-        "for f in sys.argv[1:]:\n"
-        "    err = io.StringIO()\n"
-        "    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):\n"
-        "        rc = main(['config', '--config', f])\n"
-        "    print(repr((f, rc, err.getvalue())))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code, *map(str, sample)], cwd=ROOT, capture_output=True,
-                         text=True, timeout=300)
-    assert out.returncode == 0, out.stderr[-2000:]
-    rows = [eval(line) for line in out.stdout.splitlines()]  # noqa: S307 - our own repr output
-    assert len(rows) == len(sample)
-    for f, rc, err in rows:
+    # in this process, each file through cli.main as `shimmy` runs it
+    for f in sample:
+        rc = main(["config", "--config", str(f)])
+        err = capsys.readouterr().err
         assert rc == 2, (f, rc, err)
         assert err.count("\n") == 1 and err.startswith("shimmy config: error: configuration file "), (f, err)
     # and one real process, as a user runs it
     proc = subprocess.run([sys.executable, "-m", "shimmy_ros.cli", "config", "--config", str(sample[0])],
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr, proc.stderr
+    with capsys.disabled():
+        print(f"\nconfig fuzz, command line: {len(sample)} refused files, each exit 2 with one stderr line")
 
 
 ROS_FORM_SAMPLE = [
@@ -302,24 +311,33 @@ ROS_FORM_SAMPLE = [
     b"chassis_sim:\n  ros__parameters:\n    wheel: &a\n      m_w: *a\n",
     b"chassis_sim:\n  ros__parameters:\n    wheel:\n      m_w: \xff\xfe\n",
 ]
+ROS_FORM_CI = [0, 1, 2, 5]  # the CI run's sample: misspelled section, scalar, 5000 digits, not UTF-8
 
 
 @pytest.mark.ros
 def test_node_params_file_sample_exits_2_with_one_line(start_ros_python, tmp_path: Path) -> None:
     """The nodes read --params-file with rcl's parser: the same files stop them with status 2
-    and one line on stderr, no traceback."""
-    for k, data in enumerate(ROS_FORM_SAMPLE + [m for _n, m in mutations(60) if _n in ("ros", "deep")][:4]):
+    and one line on stderr, no traceback. The processes start concurrently (each refuses before
+    it joins the ROS graph)."""
+    files = ROS_FORM_SAMPLE + ([m for _n, m in mutations(60) if _n in ("ros", "deep")][:4] if LONG else [])
+    if not LONG:  # one file per way the node meets it: rcl's structure, value and byte errors, our section check
+        files = [files[i] for i in ROS_FORM_CI]
+    procs = []
+    for k, data in enumerate(files):
         f = tmp_path / f"p{k}.yaml"
         f.write_bytes(data)
         if isinstance(_outcome(f), Config):
             continue
-        proc = start_ros_python(["-m", "shimmy_ros.nodes.chassis_sim", "--ros-args", "--params-file", str(f)],
-                                name=f"chassis_sim{k}")
+        procs.append((f, start_ros_python(["-m", "shimmy_ros.nodes.chassis_sim", "--ros-args", "--params-file",
+                                           str(f)], name=f"chassis_sim{k}")))
+    assert len(procs) >= (len(ROS_FORM_SAMPLE) if LONG else len(ROS_FORM_CI))
+    for f, proc in procs:
         rc = proc.wait(120)
         out = proc.output()
         assert rc == 2, (f.name, rc, out)
         lines = [ln for ln in out.splitlines() if ln.strip() and not ln.startswith("$ ")]  # "$ cmd": the log's
         assert len(lines) == 1 and lines[0].startswith("chassis_sim: error: "), (f.name, out)
+    print(f"\nconfig fuzz, chassis_sim --params-file: {len(procs)} refused files, each exit 2 with one line")
 
 
 def test_experiment_file_mutations_give_an_experiment_or_one_line(tmp_path: Path) -> None:
