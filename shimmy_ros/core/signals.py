@@ -24,6 +24,7 @@ band.
 
 from __future__ import annotations
 
+import itertools
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -230,7 +231,7 @@ class ShimmyEstimator:
     frequency_max: float = FREQUENCY_MAX  # Hz
     alarm_dwell: float = 1.0  # s (data time): an alarm is lowered only after this long below its release
     _t: deque[float] = field(default_factory=deque, init=False, repr=False)
-    _x: deque[np.ndarray] = field(default_factory=deque, init=False, repr=False)
+    _x: deque[tuple[float, ...]] = field(default_factory=deque, init=False, repr=False)
     _alarms: list[AlarmHysteresis] = field(default_factory=list, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -249,7 +250,7 @@ class ShimmyEstimator:
         if self._t and t < self._t[-1]:  # time jumped back (reset of the simulation): start anew
             self.reset()
         self._t.append(float(t))
-        self._x.append(np.asarray(steer_angle, dtype=float).copy())
+        self._x.append(tuple(steer_angle))  # a copy; stacked only when an estimate is made
         while self._t and self._t[0] < t - self.window:
             self._t.popleft()
             self._x.popleft()
@@ -257,7 +258,9 @@ class ShimmyEstimator:
     def samples(self) -> tuple[np.ndarray, np.ndarray]:
         if not self._t:
             return np.zeros(0), np.zeros((0, self.n_wheels))
-        return np.fromiter(self._t, float, len(self._t)), np.vstack(list(self._x))
+        n = len(self._t)
+        x = np.fromiter(itertools.chain.from_iterable(self._x), float, n * self.n_wheels)
+        return np.fromiter(self._t, float, n), x.reshape(n, self.n_wheels)
 
     def estimate(self) -> list[tuple[WindowEstimate, int]]:
         """Per wheel: the window estimate and the alarm level after hysteresis."""

@@ -200,6 +200,23 @@ class AckPolicy:
         return grant
 
 
+def cdr_header(data: bytes) -> tuple[int, int, int] | None:
+    """``(sec, nanosec, offset)`` of a serialized message that starts with a ``std_msgs/Header``
+    in plain little-endian CDR (what rclpy and chassis_sim send): the stamp and the offset of the
+    first float64 after ``frame_id`` (aligned to 8 from the end of the encapsulation header).
+    None for another encapsulation or a truncated message (then deserialize it instead)."""
+    if len(data) < 16 or data[0] != 0 or data[1] != 1:
+        return None
+    sec, nsec, n = _HEADER.unpack_from(data, 4)
+    end = 16 + n
+    if n == 0 or end > len(data):
+        return None
+    return sec, nsec, end + (-(end - 4)) % 8
+
+
+_HEADER = struct.Struct("<iII")
+
+
 def cdr_stamp_ns(data: bytes) -> int | None:
     """The leading ``builtin_interfaces/Time`` (a Header's stamp, or Clock.clock) of a serialized
     message, in ns; None if too short."""
@@ -264,6 +281,139 @@ def recorder_ack(node: Any, topic: str) -> Callable[[bytes], None] | None:
         if ns is not None:
             ack.handled(ns)
     return written
+
+
+SERVICE_PERIOD = 0.05  # s of wall time between a FollowerLoop's executor passes (timers, services, events)
+
+
+class FollowerLoop:
+    """A follower's main loop in place of ``executor.spin``: its busy subscriptions (the 200 Hz
+    state topics, x the real-time factor in fast mode) are served from a wait set of their own,
+    the rest (timers, parameter services, events, other subscriptions) by an executor pass every
+    :data:`SERVICE_PERIOD` of wall time or when a timer is due.
+
+    Why: an rclpy executor pass costs ~170 µs of CPU whatever is ready (it rebuilds its wait set
+    from every entity of the node), a wait set of a few subscriptions ~3 µs; in lock-step a
+    follower is woken for nearly every state, so the executor pass per state was most of a
+    follower's CPU and of each round trip's latency (benchmarks/bench_nodes.py, docs/nodes.md).
+    Messages are taken and handed to the subscriptions' own callbacks exactly as the executor
+    would (with the MessageInfo if the callback takes it), in order per subscription; the
+    executor passes may serve the same subscriptions too.
+
+    ``subs`` returns the busy subscriptions (asked again after each executor pass, so a list that
+    grows, like the recorder's, is followed); ``until`` ends the loop when it returns True.
+    """
+
+    def __init__(self, node: Any, subs: Callable[[], Iterable[Any]], period: float = SERVICE_PERIOD) -> None:
+        self.node = node
+        self.subs_fn = subs
+        self.period = period
+        self.passes = 0  # executor passes
+        self.wakes = 0  # wait-set wakes with a message
+        self._subs: list[Any] = []
+        self._by_ptr: dict[int, tuple[Any, Any, bool]] = {}
+        self._ws: Any = None
+        self._entered: list[Any] = []
+
+    def _rebuild(self) -> None:
+        subs = list(self.subs_fn())
+        if self._ws is not None and len(subs) == len(self._subs) and all(
+                a is b for a, b in zip(subs, self._subs, strict=True)):
+            return
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.subscription import Subscription
+
+        self._release()
+        ctx = self.node.context.handle
+        for h in (ctx, *(s.handle for s in subs)):
+            h.__enter__()
+            self._entered.append(h)
+        self._subs = subs
+        self._by_ptr = {s.handle.pointer: (s, s.handle, s._callback_type == Subscription.CallbackType.WithMessageInfo)
+                        for s in subs}
+        self._ws = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, ctx) if subs else None
+
+    def _release(self) -> None:
+        while self._entered:
+            self._entered.pop().__exit__(None, None, None)
+        self._ws = None
+        self._subs = []
+        self._by_ptr = {}
+
+    def _service_delay(self) -> float:
+        delay = self.period
+        for tmr in self.node.timers:
+            try:
+                ns = tmr.time_until_next_call()
+            except Exception:  # canceled or destroyed
+                continue
+            if ns is not None and not tmr.is_canceled():
+                delay = min(delay, max(ns * 1e-9, 0.0))
+        return delay
+
+    def wait_and_take(self, timeout: float) -> int:
+        """Wait up to ``timeout`` s for a message on the busy subscriptions; take one from each
+        ready one and run its callback (a :class:`Drain` callback takes the rest); how many."""
+        ws = self._ws
+        if ws is None:
+            return 0
+        ws.clear_entities()
+        for s in self._subs:
+            ws.add_subscription(s.handle)
+        ws.wait(int(timeout * 1e9))
+        n = 0
+        for ptr in ws.get_ready_entities("subscription"):
+            entry = self._by_ptr.get(ptr)
+            if entry is None:
+                continue
+            sub, handle, with_info = entry
+            taken = handle.take_message(sub.msg_type, sub.raw)
+            if taken is None:
+                continue
+            if with_info:
+                sub.callback(taken[0], taken[1])
+            else:
+                sub.callback(taken[0])
+            n += 1
+        if n:
+            self.wakes += 1
+        return n
+
+    def run(self, executor: Any, stop: Any, until: Callable[[], bool] | None = None) -> None:
+        import time
+
+        import rclpy
+
+        from shimmy_ros.nodes.lifecycle import spin_ready
+
+        context = self.node.context
+        try:
+            next_service = 0.0
+            while not stop and (until is None or not until()):
+                now = time.monotonic()
+                if now >= next_service:
+                    spin_ready(executor, limit=100)
+                    self.passes += 1
+                    if not rclpy.ok(context=context):
+                        break
+                    self._rebuild()
+                    now = time.monotonic()
+                    next_service = now + self._service_delay()
+                if self._ws is None:  # nothing busy yet: the executor waits for everything
+                    executor.spin_once(timeout_sec=max(next_service - now, 0.0))
+                    continue
+                self.wait_and_take(max(next_service - now, 0.0))
+        finally:
+            self._release()
+
+
+def follower_loop(subs: Callable[[Any], Iterable[Any]]) -> Callable[[Any, Any, Any], int]:
+    """A ``loop`` for :func:`shimmy_ros.nodes.lifecycle.run_node`: a :class:`FollowerLoop` over
+    ``subs(node)`` until stopped; exit status 0."""
+    def loop(node: Any, executor: Any, stop: Any) -> int:
+        FollowerLoop(node, lambda: subs(node)).run(executor, stop)
+        return 0
+    return loop
 
 
 class Drain:

@@ -36,11 +36,11 @@ import importlib
 import os
 import re
 import sys
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
@@ -235,7 +235,7 @@ class _TopicCallback:
     def __init__(self, node: Recorder, st: TopicState, drain: int):
         self.node, self.st = node, st
         self.write = node.writer.write
-        self.now = node.get_clock().now
+        self.now = node.log_time_ns
         self.sub: Any = None  # set once the subscription exists
         self.drain = drain
         self.ack: Any = None  # lock-step ack after each written message (nodes/lockstep.py)
@@ -263,7 +263,7 @@ class _TopicCallback:
         if self.node.write_error is not None:
             return
         try:
-            self.write(st.name, data, self.now().nanoseconds, info.get("source_timestamp") or None)
+            self.write(st.name, data, self.now(), info.get("source_timestamp") or None)
         except RecordingError as err:
             self.node.write_error = str(err)
             self.node.report(st, "write", f"write failed, recording stopped: {err}", 2)
@@ -281,6 +281,9 @@ class Recorder(ParameterNode):
         self.params = NodeParameters(self, RECORDER_SPECS, build_config)
         self.config: RecorderConfig = self.params.declare()
         self._steady = Clock(clock_type=_STEADY)
+        self._node_clock = self.get_clock()
+        self._ros_time_checked = -1.0  # monotonic time of the last look at use_sim_time
+        self._ros_time_active = False
         self._defs = MessageDefinitions(self.config.msgdef_paths)
         self._exclude = [re.compile(p) for p in self.config.exclude]
         self._wanted = {expand_topic_name(t, self.get_name(), self.get_namespace()) for t in self.config.topics}
@@ -314,6 +317,24 @@ class Recorder(ParameterNode):
         what = ", ".join(sorted(self._wanted)) if self._wanted else "all topics"
         self.get_logger().info(f"recording {what} to {self.writer.path}")
         self._poll()
+
+    def log_time_ns(self) -> int:
+        """The receive time of a message [ns]: the node clock (simulation time with use_sim_time),
+        read as ``time.time_ns()`` while it is the system clock (rclpy's ``Clock.now()`` costs
+        ~10 µs, a large part of a message's cost at 20k msg/s). Whether ROS time is active is
+        looked up every 0.1 s of wall time (use_sim_time may be set while running)."""
+        mono = time.monotonic()
+        if mono - self._ros_time_checked >= 0.1:
+            self._ros_time_checked = mono
+            self._ros_time_active = bool(getattr(self._node_clock, "ros_time_is_active", False))
+        if self._ros_time_active:
+            return int(self._node_clock.now().nanoseconds)
+        return time.time_ns()
+
+    def busy_subscriptions(self) -> list[Any]:
+        """What :class:`~shimmy_ros.nodes.lockstep.FollowerLoop` serves from its own wait set: every
+        recording subscription."""
+        return list(self._subs.values())
 
     def _flush_due(self) -> None:
         if self.write_error is not None or self._closed:
@@ -595,8 +616,11 @@ def _overrides(args: argparse.Namespace) -> list[Parameter[Any]]:
 
 
 def _loop(node: Recorder, executor: Executor, stop: StopFlag) -> int:
-    while rclpy.ok() and not stop and node.write_error is None:
-        executor.spin_once(timeout_sec=0.1)
+    # the recording subscriptions from a wait set of their own, timers / services / graph events
+    # by an executor pass every few ms (lockstep.FollowerLoop: one executor pass per message was
+    # most of the recorder's CPU)
+    lockstep.FollowerLoop(node, node.busy_subscriptions).run(
+        executor, stop, until=lambda: node.write_error is not None)
     return node.finish()  # a signal from here on is only counted (lifecycle.StopFlag)
 
 

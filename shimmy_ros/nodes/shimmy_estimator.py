@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import struct
 import time
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -25,6 +26,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from shimmy_msgs.msg import ShimmyEstimate, WheelStates
 
 from shimmy_ros.core.params import WHEELS, ParamSpec
@@ -48,6 +50,7 @@ QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Reliabil
 INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 ALARM_NAMES = ("OK", "WARN", "SHIMMY")
+_STEER_ANGLE = struct.Struct("<4d")  # WheelStates after the header: steer_angle
 
 NODE_SPECS: tuple[ParamSpec, ...] = (
     node_spec("publish_rate", 10.0, "Hz", "rate of /shimmy/estimate in the time base of the wheel-state "
@@ -102,8 +105,11 @@ class ShimmyEstimatorNode(ParameterNode):
         # lock-step fast mode: ~/step_ack after each estimate, granting up to the next one
         self.step_ack = lockstep.FollowerAck(self)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS)
-        wheels = lockstep.Drain(self._on_wheels)  # takes the wheel states already queued in one executor pass
-        wheels.sub = self.create_subscription(WheelStates, "/chassis/wheel_states", wheels, INPUT_QOS)
+        # wheel states stay serialized (stamp and steer angles are read from the CDR); FollowerLoop
+        # and Drain take them without an executor pass each
+        wheels = lockstep.Drain(self._on_wheels_raw)
+        self.sub_wheels = wheels.sub = self.create_subscription(WheelStates, "/chassis/wheel_states", wheels,
+                                                                INPUT_QOS, raw=True)
         self._diag_timer = self.create_timer(self.v["diagnostics_period"], self._diagnostics,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.received = 0
@@ -139,8 +145,25 @@ class ShimmyEstimatorNode(ParameterNode):
             self._diag_timer = self.create_timer(v["diagnostics_period"], self._diagnostics,
                                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
 
+    def busy_subscriptions(self) -> list[Any]:
+        """What :class:`~shimmy_ros.nodes.lockstep.FollowerLoop` serves from its own wait set."""
+        return [self.sub_wheels]
+
+    def _on_wheels_raw(self, data: bytes) -> None:
+        """A serialized wheel state: stamp and steer angles read straight from the CDR; a message in
+        another encoding is deserialized."""
+        head = lockstep.cdr_header(data)
+        if head is None or len(data) < head[2] + _STEER_ANGLE.size:
+            self._on_wheels(deserialize_message(data, WheelStates))
+            return
+        sec, nsec, off = head
+        self._sample(sec + 1e-9 * nsec, sec * 1_000_000_000 + nsec, _STEER_ANGLE.unpack_from(data, off))
+
     def _on_wheels(self, msg: WheelStates) -> None:
-        t = convert.stamp_to_seconds(msg.header.stamp)
+        stamp = msg.header.stamp
+        self._sample(convert.stamp_to_seconds(stamp), stamp.sec * 1_000_000_000 + stamp.nanosec, msg.steer_angle)
+
+    def _sample(self, t: float, stamp_ns: int, steer_angle: Any) -> None:
         last = self._t_last
         if last is not None:
             dt = t - last
@@ -161,14 +184,14 @@ class ShimmyEstimatorNode(ParameterNode):
                 elif dt > 1.5 * self._dt_min:  # counted with the next sample (see above)
                     self._gap = (dt, int(round(dt / self._dt_min)) - 1)
         self._t_last = t
-        self.est.add(t, msg.steer_angle)
+        self.est.add(t, steer_angle)
         self.received += 1
         published = t >= self._next_pub
         if published:
             self._publish(t)
             rate = self.v["publish_rate"]
             self._next_pub = (math.floor(t * rate + 1e-9) + 1) / rate
-        self.step_ack.handled_stamp(msg.header.stamp, self._next_pub, output=published)
+        self.step_ack.handled(stamp_ns, self._next_pub, output=published)
 
     def _publish(self, t: float) -> None:
         c0 = time.perf_counter()
@@ -233,7 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     return run_node(NODE_NAME, argv, build_parser(), lambda a: ShimmyEstimatorNode(
-        overrides_from_args({"publish_rate": a.publish_rate, "window": a.window})))
+        overrides_from_args({"publish_rate": a.publish_rate, "window": a.window})),
+        lockstep.follower_loop(lambda node: node.busy_subscriptions()))
 
 
 if __name__ == "__main__":

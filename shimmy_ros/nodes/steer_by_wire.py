@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import struct
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -31,6 +32,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from shimmy_msgs.msg import BodyState, ShimmyEstimate, SteeringCommand
 
 from shimmy_ros.core.params import ParamSpec, default_config
@@ -47,6 +49,7 @@ from shimmy_ros.nodes.parameters import (
 from shimmy_ros.nodes.qos import qos_text
 
 NODE_NAME = "steer_by_wire"
+_BODY_FIELDS = struct.Struct("<6d")  # BodyState after the header: v_x, v_y, yaw_rate, x, y, heading
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                  durability=DurabilityPolicy.VOLATILE)
 # body states come at the chassis' publish rate (x the real-time factor in fast mode): a deeper
@@ -147,10 +150,13 @@ class SteerByWire(ParameterNode):
         # lock-step fast mode: ~/step_ack after each command, granting up to the next control instant
         self.step_ack = lockstep.FollowerAck(self)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS)
-        body = lockstep.Drain(self._on_body)  # takes the body states already queued in one executor pass
-        body.sub = self.create_subscription(BodyState, "/chassis/body_state", body, INPUT_QOS)
-        self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, QOS)
-        self.create_subscription(ShimmyEstimate, "/shimmy/estimate", self._on_estimate, QOS)
+        # body states stay serialized: only the stamp is read, except at the control instants
+        # (1 in 4 at the defaults); FollowerLoop + Drain take them without an executor pass each
+        body = lockstep.Drain(self._on_body_raw)
+        self.sub_body = body.sub = self.create_subscription(BodyState, "/chassis/body_state", body, INPUT_QOS,
+                                                            raw=True)
+        self.sub_cmd_vel = self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, QOS)
+        self.sub_estimate = self.create_subscription(ShimmyEstimate, "/shimmy/estimate", self._on_estimate, QOS)
         self._diag_timer = self.create_timer(self.v["diagnostics_period"], self._diagnostics,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._t_body: float | None = None
@@ -210,8 +216,30 @@ class SteerByWire(ParameterNode):
         self._est = convert.estimate_from_msg(msg)
         self._t_est = self._now()
 
+    def busy_subscriptions(self) -> list[Any]:
+        """What :class:`~shimmy_ros.nodes.lockstep.FollowerLoop` serves from its own wait set."""
+        return [self.sub_body, self.sub_cmd_vel, self.sub_estimate]
+
+    def _on_body_raw(self, data: bytes) -> None:
+        """A serialized body state: the stamp (and, at a control instant, the fields the law uses)
+        read straight from the CDR; a message in another encoding is deserialized."""
+        head = lockstep.cdr_header(data)
+        if head is None or len(data) < head[2] + _BODY_FIELDS.size:
+            self._on_body(deserialize_message(data, BodyState))
+            return
+        sec, nsec, off = head
+        t = sec + 1e-9 * nsec  # as convert.stamp_to_seconds
+        if self._t_body is not None and t < self._t_body or t >= self._next:
+            v_x, v_y, yaw_rate, x, y, heading = _BODY_FIELDS.unpack_from(data, off)
+            self._body(convert.BodySample(t, v_x, v_y, yaw_rate, x, y, heading), sec * 1_000_000_000 + nsec)
+            return
+        self._t_body = t
+        self.step_ack.handled(sec * 1_000_000_000 + nsec, self._next)
+
     def _on_body(self, msg: BodyState) -> None:
-        b = convert.body_state_from_msg(msg)
+        self._body(convert.body_state_from_msg(msg), msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+
+    def _body(self, b: convert.BodySample, stamp_ns: int) -> None:
         if self._t_body is not None and b.t < self._t_body:
             self.get_logger().info("body-state time went back: controller restarted")
             self._next = -math.inf
@@ -219,7 +247,7 @@ class SteerByWire(ParameterNode):
             self._t_cmd = self._t_est = -math.inf
         self._t_body = b.t
         if b.t < self._next:
-            self.step_ack.handled_stamp(msg.header.stamp, self._next)
+            self.step_ack.handled(stamp_ns, self._next)
             return
         rate = self.v["rate"]
         self._next = (math.floor(b.t * rate + 1e-9) + 1) / rate
@@ -233,7 +261,7 @@ class SteerByWire(ParameterNode):
             frequency=tuple(est.frequency) if est is not None else zeros)
         self.pub.publish(convert.steering_command(b.t, out.reference, self.v["body_frame"]))
         self.published += 1
-        self.step_ack.handled_stamp(msg.header.stamp, self._next, commanded=True)
+        self.step_ack.handled(stamp_ns, self._next, commanded=True)
         if out.friction_limited:
             if not (self.last_output is not None and self.last_output.friction_limited):
                 self.get_logger().warning(
@@ -303,7 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     return run_node(NODE_NAME, argv, build_parser(), lambda a: SteerByWire(
-        overrides_from_args({"mode": a.mode, "rate": a.rate})))
+        overrides_from_args({"mode": a.mode, "rate": a.rate})),
+        lockstep.follower_loop(lambda node: node.busy_subscriptions()))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,197 @@
+"""The followers' fast paths (shimmy_ros/nodes/lockstep.py follower half, steer_by_wire,
+shimmy_estimator, the recorder's bag writer): they must give exactly what the plain paths give.
+
+- the CDR header reader against rclpy's serializer;
+- steer_by_wire and the estimator fed serialized states (what their subscriptions now take) publish
+  the same commands / estimates and the same acks as when fed message objects;
+- FollowerLoop hands every message to the subscription's callback, in order, and still runs the
+  node's timers;
+- the bag writer's fast append writes the same bytes as mcap's own ``add_message``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from shimmy_ros.nodes.lockstep import cdr_header
+
+
+def _stamped(cls: Any, t: float, frame: str = "") -> Any:
+    from shimmy_ros.nodes.convert import seconds_to_stamp
+
+    m = cls()
+    seconds_to_stamp(t, m.header.stamp)
+    m.header.frame_id = frame
+    return m
+
+
+@pytest.mark.parametrize("frame", ["", "a", "abc", "base_link", "world", "x" * 9, "frame/with/slashes_"])
+def test_cdr_header_reads_what_rclpy_serializes(frame: str) -> None:
+    import struct
+
+    from rclpy.serialization import serialize_message
+    from shimmy_msgs.msg import BodyState, WheelStates
+
+    b = _stamped(BodyState, 1234.567890123, frame)
+    b.v_x, b.v_y, b.yaw_rate, b.x, b.y, b.heading = 20.0, -0.5, 0.1, 3.0, -4.0, 1.5
+    head = cdr_header(serialize_message(b))
+    assert head is not None
+    sec, nsec, off = head
+    assert (sec, nsec) == (b.header.stamp.sec, b.header.stamp.nanosec)
+    assert struct.unpack_from("<6d", serialize_message(b), off) == (20.0, -0.5, 0.1, 3.0, -4.0, 1.5)
+
+    w = _stamped(WheelStates, 7.005, frame)
+    w.steer_angle = np.array([0.1, -0.2, 0.3, -0.4])
+    data = serialize_message(w)
+    head = cdr_header(data)
+    assert head is not None
+    assert struct.unpack_from("<4d", data, head[2]) == (0.1, -0.2, 0.3, -0.4)
+
+
+def test_cdr_header_refuses_what_it_cannot_read() -> None:
+    from rclpy.serialization import serialize_message
+    from shimmy_msgs.msg import BodyState
+
+    data = serialize_message(_stamped(BodyState, 1.0, "base_link"))
+    assert cdr_header(data[:15]) is None  # truncated
+    assert cdr_header(b"\x00\x00" + data[2:]) is None  # big endian: not read here
+    assert cdr_header(data[:4] + data[4:12] + b"\xff\xff\x00\x00" + data[16:]) is None  # string past the end
+
+
+def test_steer_by_wire_serialized_states_give_the_same_commands_and_acks(ctx: Any) -> None:
+    from geometry_msgs.msg import Twist
+    from rclpy.serialization import serialize_message
+    from shimmy_msgs.msg import BodyState
+
+    from shimmy_ros.nodes.steer_by_wire import SteerByWire
+
+    runs = []
+    for raw in (False, True):
+        node = SteerByWire(context=ctx)
+        sent: list[Any] = []
+        acks: list[tuple[int, int, int, int, bool]] = []
+        node.pub.publish = sent.append  # type: ignore[method-assign]
+        node.step_ack.pub.publish = lambda m, acks=acks: acks.append(  # type: ignore[method-assign]
+            (m.stamp.sec, m.stamp.nanosec, m.grant.sec, m.grant.nanosec, m.commanded))
+        try:
+            for k in range(600):  # 3 s at 200 Hz; the simulation restarts at k = 400
+                t = (k if k < 400 else k - 400) * 0.005
+                if k in (10, 420):
+                    tw = Twist()
+                    tw.angular.z = 0.1
+                    node._on_cmd_vel(tw)
+                b = _stamped(BodyState, t, "world")
+                b.v_x, b.yaw_rate, b.y, b.heading = 20.0, 0.02 * math.sin(t), 0.01 * t, 0.001 * k
+                if raw:
+                    node._on_body_raw(serialize_message(b))
+                else:
+                    node._on_body(b)
+        finally:
+            node.destroy_node()
+        runs.append(([(m.header.stamp.sec, m.header.stamp.nanosec, tuple(m.steer_reference)) for m in sent], acks))
+    assert len(runs[0][0]) > 100 and len(runs[0][1]) > 100
+    assert runs[1] == runs[0]
+
+
+def test_estimator_serialized_states_give_the_same_estimates_and_acks(ctx: Any) -> None:
+    from rclpy.serialization import serialize_message
+    from shimmy_msgs.msg import WheelStates
+
+    from shimmy_ros.nodes.shimmy_estimator import ShimmyEstimatorNode
+
+    runs = []
+    for raw in (False, True):
+        node = ShimmyEstimatorNode(context=ctx)
+        sent: list[Any] = []
+        acks: list[tuple[int, int, int, int]] = []
+        node.pub.publish = sent.append  # type: ignore[method-assign]
+        node.step_ack.pub.publish = lambda m, acks=acks: acks.append(  # type: ignore[method-assign]
+            (m.stamp.sec, m.stamp.nanosec, m.grant.sec, m.grant.nanosec))
+        try:
+            for k in range(1000):
+                t = k * 0.005
+                w = _stamped(WheelStates, t, "base_link")
+                a = 0.03 * math.exp(-0.2 * t) * math.sin(2 * math.pi * 7.0 * t)
+                w.steer_angle = np.array([a, -a, 0.5 * a, 0.0])
+                if raw:
+                    node._on_wheels_raw(serialize_message(w))
+                else:
+                    node._on_wheels(w)
+        finally:
+            node.destroy_node()
+        runs.append(([(m.header.stamp.sec, m.header.stamp.nanosec, tuple(m.amplitude), tuple(m.frequency),
+                       tuple(m.trend), tuple(m.alarm_level)) for m in sent], acks))
+    assert len(runs[0][0]) == 50 and any(f > 0 for e in runs[0][0] for f in e[3])
+    assert runs[1] == runs[0]
+
+
+def test_follower_loop_takes_every_message_in_order_and_runs_the_timers(ctx: Any) -> None:
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import HistoryPolicy, QoSProfile
+    from std_msgs.msg import Int32
+
+    from shimmy_ros.nodes.lockstep import Drain, FollowerLoop
+
+    node = Node("follower_loop_test", context=ctx)
+    qos = QoSProfile(history=HistoryPolicy.KEEP_ALL)
+    got: list[int] = []
+    infos: list[Any] = []
+    ticks: list[int] = []
+    drain = Drain(lambda m: got.append(m.data))
+    drain.sub = node.create_subscription(Int32, "/loop_test", drain, qos)
+    other = node.create_subscription(Int32, "/loop_test", lambda m, i: infos.append(i), qos)  # with info
+    node.create_timer(0.02, lambda: ticks.append(1))
+    pub = node.create_publisher(Int32, "/loop_test", qos)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    n = 500
+
+    class Stop:
+        deadline = time.monotonic() + 30.0
+
+        def __bool__(self) -> bool:
+            return (len(got) >= n and len(infos) >= n and len(ticks) >= 3) or time.monotonic() > self.deadline
+
+    try:
+        deadline = time.monotonic() + 10.0
+        while pub.get_subscription_count() < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        for k in range(n):
+            pub.publish(Int32(data=k))
+        loop = FollowerLoop(node, lambda: [drain.sub, other])
+        loop.run(ex, Stop())
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+    assert got == list(range(n))
+    assert len(infos) == n and all("source_timestamp" in i for i in infos)
+    assert len(ticks) >= 3
+    assert loop.wakes > 0
+
+
+def test_bag_writer_fast_append_writes_what_mcap_writes(tmp_path: Path) -> None:
+    from shimmy_ros.recording.writer import BagWriter
+
+    files = []
+    for fast in (True, False):
+        bag = BagWriter(tmp_path, "x", bag_name=f"bag{int(fast)}", chunk_size=4096, max_bag_size=200_000)
+        bag.add_topic("/a", "std_msgs/msg/String", schema="string data")
+        bag.add_topic("/b", "std_msgs/msg/String", schema="string data")
+        if not fast:
+            bag._fast = None
+        assert (bag._fast is not None) == fast  # the fast path is in use with the installed mcap
+        for i in range(3000):  # out-of-order log times, several chunks and files
+            if not fast:
+                bag._fast = None
+            bag.write("/a" if i % 3 else "/b", b"\x00\x01\x00\x00" + bytes(60 + i % 7), 1000 + 10 * i - i % 5, 500 + i)
+        bag.close()
+        files.append([p.read_bytes() for p in sorted(bag.path.glob("*.mcap"))])
+    assert len(files[0]) > 1
+    assert files[0] == files[1]
