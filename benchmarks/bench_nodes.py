@@ -345,7 +345,8 @@ def print_suite(res: dict[str, Any], label: str) -> None:
           f"{res['stale']}; largest /steering/command gap {res['max_gap'] * 1e3:.0f} ms of simulation time"
           + (f"; waited {res['waits'][1]:.2f} s in {res['waits'][0]} lock-step waits" if res["waits"] else ""))
     print("      CPU (% of one core over each life): " + ", ".join(f"{k.split('_')[-1]} {v:.0f}%"
-                                                           for k, v in res["cpu"].items()))
+                                                           for k, v in res["cpu"].items())
+          + "; load average (1/5/15 min) {:.1f} / {:.1f} / {:.1f}".format(*os.getloadavg()))
 
 
 def bench_lockstep(env: dict[str, str], log: Path, duration: float, repeat: int) -> None:

@@ -195,3 +195,33 @@ def test_bag_writer_fast_append_writes_what_mcap_writes(tmp_path: Path) -> None:
         files.append([p.read_bytes() for p in sorted(bag.path.glob("*.mcap"))])
     assert len(files[0]) > 1
     assert files[0] == files[1]
+
+
+def test_followers_topics_are_namespace_relative(ros_env: dict[str, str]) -> None:
+    """``-r __ns:=/car2`` moves steer_by_wire's and the estimator's topics under /car2 (a second
+    vehicle); /diagnostics stays global; in the root namespace the names are the documented ones."""
+    import rclpy
+    from rclpy.context import Context
+
+    from shimmy_ros.nodes.shimmy_estimator import ShimmyEstimatorNode
+    from shimmy_ros.nodes.steer_by_wire import SteerByWire
+
+    for ns, prefix in ((None, ""), ("/car2", "/car2")):
+        c = Context()
+        rclpy.init(context=c, args=[] if ns is None else ["--ros-args", "-r", f"__ns:={ns}"])
+        try:
+            sbw, est = SteerByWire(context=c), ShimmyEstimatorNode(context=c)
+            try:
+                assert sbw.sub_body.topic_name == f"{prefix}/chassis/body_state"
+                assert sbw.sub_cmd_vel.topic_name == f"{prefix}/cmd_vel"
+                assert sbw.sub_estimate.topic_name == f"{prefix}/shimmy/estimate"
+                assert sbw.pub.topic_name == f"{prefix}/steering/command"
+                assert est.sub_wheels.topic_name == f"{prefix}/chassis/wheel_states"
+                assert est.pub.topic_name == f"{prefix}/shimmy/estimate"
+                assert sbw.pub_diag.topic_name == est.pub_diag.topic_name == "/diagnostics"
+                assert sbw.step_ack.pub.topic_name == f"{prefix}/steer_by_wire/step_ack"
+            finally:
+                sbw.destroy_node()
+                est.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=c)

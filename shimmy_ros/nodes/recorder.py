@@ -69,6 +69,7 @@ from shimmy_ros.recording.msgdefs import MessageDefinitions, split_type_name
 from shimmy_ros.recording.writer import DEFAULT_CHUNK_INTERVAL, DEFAULT_CHUNK_SIZE, BagWriter, QosProfile
 
 NODE_NAME = "recorder"
+FULL_CHECK_POLLS = 4  # every 4th graph poll checks every recorded topic's publishers, changed or not
 _STEADY = ClockType.STEADY_TIME
 
 
@@ -289,6 +290,8 @@ class Recorder(ParameterNode):
         self._wanted = {expand_topic_name(t, self.get_name(), self.get_namespace()) for t in self.config.topics}
         self._states: dict[str, TopicState] = {}
         self._subs: dict[str, Any] = {}
+        self._seen: dict[str, tuple[int, int]] = {}  # topic -> (publishers on the graph, matched) at the last poll
+        self._polls = 0
         self.write_error: str | None = None
         self.stop_requested = False
         self._closed = False
@@ -382,14 +385,25 @@ class Recorder(ParameterNode):
         except Exception as err:  # the context may be shutting down
             self.get_logger().debug(f"graph query failed: {err}")
             return
+        self._polls += 1
+        full = self._polls % FULL_CHECK_POLLS == 0
         for name, _types in names_types:
             if not self._selected(name):
                 continue
+            sub = self._subs.get(name)
             try:
+                # the publishers' details (QoS offers, types) only when their number changed, and
+                # in every FULL_CHECK_POLLS-th poll: get_publishers_info_by_topic for every topic
+                # every poll was a tenth of the recorder's CPU in a 20k msg/s run
+                counts = (self.count_publishers(name), -1 if sub is None else sub.get_publisher_count())
+                st_seen = self._seen.get(name)
+                self._seen[name] = counts
+                if counts[0] == 0 and sub is None or (not full and counts == st_seen and sub is not None):
+                    continue
                 infos = self.get_publishers_info_by_topic(name)
             except Exception:
                 continue
-            if name in self._subs:
+            if sub is not None:
                 self._check_publishers(self._states[name], infos)
                 continue
             if not infos:

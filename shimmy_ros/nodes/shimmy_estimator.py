@@ -101,14 +101,14 @@ class ShimmyEstimatorNode(ParameterNode):
         self.params = NodeParameters(self, NODE_SPECS, build, self._on_change)
         self.v: dict[str, Any] = self.params.declare()
         self.est = make_estimator(self.v)
-        self.pub = self.create_publisher(ShimmyEstimate, "/shimmy/estimate", QOS)
+        self.pub = self.create_publisher(ShimmyEstimate, "shimmy/estimate", QOS)
         # lock-step fast mode: ~/step_ack after each estimate, granting up to the next one
         self.step_ack = lockstep.FollowerAck(self)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS)
         # wheel states stay serialized (stamp and steer angles are read from the CDR); FollowerLoop
         # and Drain take them without an executor pass each
         wheels = lockstep.Drain(self._on_wheels_raw)
-        self.sub_wheels = wheels.sub = self.create_subscription(WheelStates, "/chassis/wheel_states", wheels,
+        self.sub_wheels = wheels.sub = self.create_subscription(WheelStates, "chassis/wheel_states", wheels,
                                                                 INPUT_QOS, raw=True)
         self._diag_timer = self.create_timer(self.v["diagnostics_period"], self._diagnostics,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -239,7 +239,7 @@ class ShimmyEstimatorNode(ParameterNode):
 
 def build_parser() -> argparse.ArgumentParser:
     epilog = (
-        "Topics:\n"
+        "Topics (namespace-relative except /diagnostics: -r __ns:=/car2 gives /car2/chassis/wheel_states ...):\n"
         f"  /chassis/wheel_states  (shimmy_msgs/msg/WheelStates, subscribed, {qos_text(INPUT_QOS)})\n"
         f"  /shimmy/estimate       (shimmy_msgs/msg/ShimmyEstimate, {qos_text(QOS)}, rate: publish_rate "
         "of the data time)\n"

@@ -146,17 +146,17 @@ class SteerByWire(ParameterNode):
         self.params = NodeParameters(self, NODE_SPECS, build, self._on_change)
         self.v: dict[str, Any] = self.params.declare()
         self.ctl = SteeringController(self.v["law"], rate=self.v["rate"])
-        self.pub = self.create_publisher(SteeringCommand, "/steering/command", QOS)
+        self.pub = self.create_publisher(SteeringCommand, "steering/command", QOS)
         # lock-step fast mode: ~/step_ack after each command, granting up to the next control instant
         self.step_ack = lockstep.FollowerAck(self)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", QOS)
         # body states stay serialized: only the stamp is read, except at the control instants
         # (1 in 4 at the defaults); FollowerLoop + Drain take them without an executor pass each
         body = lockstep.Drain(self._on_body_raw)
-        self.sub_body = body.sub = self.create_subscription(BodyState, "/chassis/body_state", body, INPUT_QOS,
+        self.sub_body = body.sub = self.create_subscription(BodyState, "chassis/body_state", body, INPUT_QOS,
                                                             raw=True)
-        self.sub_cmd_vel = self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, QOS)
-        self.sub_estimate = self.create_subscription(ShimmyEstimate, "/shimmy/estimate", self._on_estimate, QOS)
+        self.sub_cmd_vel = self.create_subscription(Twist, "cmd_vel", self._on_cmd_vel, QOS)
+        self.sub_estimate = self.create_subscription(ShimmyEstimate, "shimmy/estimate", self._on_estimate, QOS)
         self._diag_timer = self.create_timer(self.v["diagnostics_period"], self._diagnostics,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._t_body: float | None = None
@@ -311,7 +311,7 @@ class SteerByWire(ParameterNode):
 
 def build_parser() -> argparse.ArgumentParser:
     epilog = (
-        "Topics:\n"
+        "Topics (namespace-relative except /diagnostics: -r __ns:=/car2 gives /car2/cmd_vel ...):\n"
         "  /cmd_vel            (geometry_msgs/msg/Twist, subscribed: angular.z = yaw-rate demand)\n"
         "  /chassis/body_state (shimmy_msgs/msg/BodyState, subscribed)\n"
         "  /shimmy/estimate    (shimmy_msgs/msg/ShimmyEstimate, subscribed)\n"
