@@ -6,6 +6,7 @@ against direct runs of the same rule), not the paper's numbers (docs/nes_design.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import replace
 
 import numpy as np
@@ -198,3 +199,63 @@ def test_boa_curve_at_every_speed() -> None:
     # θ range tried (censored at theta_high); 20 m/s: a finite basin between A_s and the high LCO
     assert slow["low_exists"] and slow["boa_censored"] and slow["A_BOA"] == RULE.theta_high
     assert mid["low_exists"] and not mid["boa_censored"] and mid["A_s"] < mid["A_BOA"] < mid["A_high"]
+
+
+# -- the isola from the continuation beside the brute-force isola ----------------------------------
+def test_isola_comparison_summary_counts_and_leaves_censored_ends_out() -> None:
+    from shimmy_ros.analysis.nes_optimise import IsolaComparison
+
+    nan = float("nan")
+    cont = {"u_is_min": np.array([[12.65, 14.4, nan]]), "u_is_max": np.array([[29.39, 22.7, nan]])}
+    bf = {"u_is_min": np.array([[12.875, 12.0, 13.0]]), "u_is_max": np.array([[29.25, 28.9, 28.0]]),
+          "u_min_censored": np.array([[0.0, 1.0, 0.0]]), "u_max_censored": np.array([[0.0, 0.0, 0.0]])}
+    s = IsolaComparison(np.array([5e8]), np.array([3.0, 9.0, 15.0]), cont, bf, 0.25, (20.0,)).summary()
+    assert (s["both"], s["continuation_only"], s["bruteforce_only"], s["neither"]) == (2, 0, 1, 0)
+    assert s["u_is_min"]["n_compared"] == 1 and s["u_is_min"]["n_censored"] == 1  # 12.0 is the scan edge
+    assert s["u_is_min"]["max_abs_diff"] == pytest.approx(0.225)
+    assert s["u_is_max"]["n_compared"] == 2 and s["u_is_max"]["max_abs_diff"] == pytest.approx(6.2)
+    assert s["u_is_max"]["n_within_u_tol"] == 1
+
+
+def test_isola_map_bad_sub_grid_names_the_value() -> None:
+    from shimmy_ros.analysis.nes_optimise import isola_map
+
+    maps = target_maps(CFG, np.array([5.76e8]), np.array([9.0]), 20.0, TINY)
+    with pytest.raises(SweepError, match="every = 0 is out of range"):
+        isola_map(CFG, maps, every=0)
+
+
+LONG = os.environ.get("SHIMMY_LONG_TESTS") == "1"
+
+
+@pytest.mark.skipif(not LONG, reason="SHIMMY_LONG_TESTS=1 runs the SWS+NES continuation (minutes)")
+def test_isola_continuation_against_brute_force_at_the_default_design() -> None:
+    """Where both find the isola, the brute-force speed range (high run from θ0 = 0.1 rad) lies inside
+    the continuation's closed branches within u_tol, and the gap at the upper end is the brute
+    force's transient rule: beyond its end a stable orbit of the outer branch exists, a run started
+    on it stays on it, and the brute-force start reaches it too — after minutes, not within the
+    rule's 30 s (there it is still decaying, so the rule finds no high attractor)."""
+    from shimmy_ros.analysis import continuation as ct
+    from shimmy_ros.analysis.targets import isola_continuation, isola_probe_speeds
+    from shimmy_ros.core.integrate import batch_sws
+
+    rule = TargetRule()
+    bf = compute_targets(CFG, [5.76e8], [9.0], 20.0, rule)
+    lo, hi = float(bf.values["u_is_min"][0]), float(bf.values["u_is_max"][0])
+    r = isola_continuation(design_config(CFG, 5.76e8, 9.0), isola_probe_speeds(rule, 20.0), (rule.theta_high,))
+    assert r["n_closed"] >= 1
+    assert r["u_is_min"] - rule.u_tol <= lo and hi <= r["u_is_max"] + rule.u_tol
+    assert r["u_stable_max"] > hi + rule.u_tol  # a stable large orbit exists beyond the brute-force end
+    brs = ct.continue_cycles(CFG, True, (3.0, 60.0), seeds=[28.0], seed_theta0=(0.1,), from_hopf=False, ds_max=0.06)
+    b = max(ct.closed_branches(brs), key=lambda q: q.u_range[1])
+    m = b.stable & (b.u > hi + 0.2) & (b.u < r["u_is_max"] - 0.05)
+    assert np.any(m)
+    i = int(np.nonzero(m)[0][0])
+    u = float(b.u[i])
+    p = np.array([sws_params(CFG, u, True)] * 2)
+    x0 = np.array([b.x0[i], sws_initial(rule.theta_high, 0.0, 0.0, CFG.nes.l)])
+    res = batch_sws(x0, p, rule.dt, 240.0, rule.window)
+    assert res.amplitude[0] == pytest.approx(b.amp_steer_angle[i], rel=0.02)  # stays on the stable orbit
+    assert res.amplitude[1] == pytest.approx(b.amp_steer_angle[i], rel=0.03)  # the brute-force start, late
+    st = settle(x0[1:], p[1:], rule)
+    assert not is_high(st, max(rule.a_floor, rule.gap * float(bf.values["A_s"][0])), rule)[0]  # 30 s: decaying

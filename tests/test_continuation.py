@@ -247,3 +247,28 @@ def test_cli_compare_damping_bad_values_exit_2(capsys) -> None:  # type: ignore[
     assert "--compare-damping = '0,-5'" in capsys.readouterr().err
     assert main(["continuation", "--compare-damping", "0", "--e0", "2", "--bf-speeds", "none"]) == 2
     assert "--e0 = 2.0 is out of range" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not LONG, reason="SHIMMY_LONG_TESTS=1 runs the NES isola checks")
+def test_branch_points_at_the_outer_isola_ends_and_the_symmetric_branch(cfg) -> None:  # type: ignore[no-untyped-def]
+    """The outer closed branch (seeded at 28 m/s) is a pair of mirror-image orbits: its speed extremes
+    are branch points of cycles (BP: t_u turns, no multiplier crosses +1) on a symmetric orbit;
+    switching there traces the symmetric branch, whose orbits are their own mirror image and which
+    reaches beyond the pair's ends (its own folds)."""
+    brs = ct.continue_cycles(cfg, True, (3.0, 60.0), seeds=[28.0], seed_theta0=(0.1,), from_hopf=False,
+                             ds_max=0.06, switch_branch_points=True)
+    pair = [b for b in brs if b.origin.startswith("seed@")]
+    sym = [b for b in brs if b.origin.startswith("bp@")]
+    assert len(pair) == 1 and pair[0].closed and len(sym) == 1 and sym[0].closed
+    lo, hi = ct.branch_extremes(pair[0])
+    bps = [s for s in pair[0].special if s.type == "BP"]
+    assert len(bps) == 2 and all(any(abs(s.u - e) <= 0.01 for s in bps) for e in (lo, hi))
+    assert all(s.info["symmetry_defect"] < 1e-2 for s in bps)
+    assert not any(s.type == "NS" and any(abs(s.u - b.u) < 0.01 for b in bps) for s in pair[0].special)
+    s5 = ct.sws_system(cfg, True)
+    i = len(pair[0]) // 4
+    assert ct.symmetry_defect(s5, pair[0].x0[i], pair[0].period[i], pair[0].u[i]) > 1e-2  # asymmetric
+    j = len(sym[0]) // 3
+    assert ct.symmetry_defect(s5, sym[0].x0[j], sym[0].period[j], sym[0].u[j]) < 1e-5  # symmetric
+    s_lo, s_hi = ct.branch_extremes(sym[0])
+    assert s_lo < lo - 0.01 and s_hi > hi + 0.01

@@ -46,7 +46,7 @@ from shimmy_ros.core.params import Config
 from shimmy_ros.core.shooting import SYSTEM_IDS, flow, flow_variational, system_jac, system_rhs
 from shimmy_ros.core.stability import hopf_points
 
-SPECIAL_TYPES = ("hopf", "fold", "PD", "NS")
+SPECIAL_TYPES = ("hopf", "fold", "PD", "NS", "BP")
 
 
 class ContinuationError(AnalysisError, ValueError):
@@ -135,13 +135,14 @@ def bautin_system(omega: float = 1.0, b: float = 1.0) -> System:
 # ---------------------------------------------------------------------------------------------
 @dataclass
 class SpecialPoint:
-    type: str  # 'hopf' | 'fold' | 'PD' | 'NS'
+    type: str  # 'hopf' | 'fold' | 'PD' | 'NS' | 'BP' (branch point of cycles)
     u: float
     period: float
     amp_steer_angle: float
     multipliers: list[complex]
     index: int  # branch point after which it lies
     info: dict[str, Any] = field(default_factory=dict)
+    x0: np.ndarray | None = field(default=None, repr=False)  # a point of the orbit (not written out)
 
     def to_dict(self) -> dict[str, Any]:
         return {"type": self.type, "u": self.u, "period": self.period, "amp_steer_angle": self.amp_steer_angle,
@@ -343,13 +344,18 @@ class _Pt:
 
 
 def _tests(t: np.ndarray, mu: np.ndarray, d: int) -> np.ndarray:
+    """Test functions: fold ``t_u``, PD ``∏(μ_i + 1)``, NS ``∏_{i<j}(μ_i μ_j − 1)``, and the branch-point
+    function ``∏(μ_i − 1)`` (non-trivial multipliers): at a fold both ``t_u`` and ``∏(μ_i − 1)``
+    change sign; at a branch point of cycles (a real multiplier through +1 that is not a fold,
+    e.g. the symmetry-breaking pitchfork of the odd-symmetric SWS) only one of them does."""
     nt = mu[1:]
     pd = float(np.real(np.prod(nt + 1.0))) if nt.size else 1.0
+    bp = float(np.real(np.prod(nt - 1.0))) if nt.size else 1.0
     ns = 1.0
     for i in range(nt.size):
         for j in range(i + 1, nt.size):
             ns *= nt[i] * nt[j] - 1.0
-    return np.array([t[d + 1], pd, float(np.real(ns))])
+    return np.array([t[d + 1], pd, float(np.real(ns)), bp])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -398,12 +404,21 @@ def _continue(sysm: System, Y0: np.ndarray, t0: np.ndarray, u_range: tuple[float
             continue
         # special points between cur and new
         tiny = min(new.amps[first_key], cur.amps[first_key]) < 0.4 * amp_min
+        flips = [bool(np.sign(cur.tests[k]) != np.sign(new.tests[k]) and np.isfinite(cur.tests[k])
+                      and np.isfinite(new.tests[k])) and not tiny for k in range(4)]
         for k, typ in enumerate(("fold", "PD", "NS")):
-            a, b = cur.tests[k], new.tests[k]
-            if np.sign(a) != np.sign(b) and np.isfinite(a) and np.isfinite(b) and not tiny:
-                sp = _locate(c, sysm, cur, step, k, typ, len(pts) - 1)
-                if sp is not None:
-                    special.append(sp)
+            if not flips[k]:
+                continue
+            if k == 0 and not flips[3] and d > 2:
+                # t_u turns but no multiplier crosses +1: the branch passes a branch point of cycles
+                # (on a pair of mirror-image orbits: the pitchfork where they meet the symmetric one)
+                special.append(_branch_point(c, sysm, cur, new, step, 0, len(pts) - 1))
+                continue
+            sp = _locate(c, sysm, cur, step, k, typ, len(pts) - 1)
+            if sp is not None:
+                special.append(sp)
+        if flips[3] and not flips[0] and d > 2:  # a real multiplier through +1 without a fold
+            special.append(_branch_point(c, sysm, cur, new, step, 3, len(pts) - 1))
         pts.append(new)
         xn, Tn, un = c.split(Y)
         if un < u_range[0] or un > u_range[1]:
@@ -433,7 +448,11 @@ def _continue(sysm: System, Y0: np.ndarray, t0: np.ndarray, u_range: tuple[float
                    and abs(o.amp_steer_angle - sp.amp_steer_angle) < 1e-4 * max(sp.amp_steer_angle, 1e-9)
                    for o in uniq):
             uniq.append(sp)
-    special = uniq
+    # a branch point has a double multiplier +1; round-off splits it into a complex pair of tiny angle,
+    # whose NS test root is no torus birth: dropped where a BP lies next to it
+    bps = [sp.u for sp in uniq if sp.type == "BP"]
+    special = [sp for sp in uniq if not (sp.type == "NS" and sp.info.get("angle_rad", 1.0) < 0.02
+                                         and any(abs(sp.u - b) < 0.01 for b in bps))]
     n = len(pts)
     Ys = np.array([q.Y for q in pts]) * c.S[None, :]
     mu = np.array([q.mu for q in pts])
@@ -441,6 +460,37 @@ def _continue(sysm: System, Y0: np.ndarray, t0: np.ndarray, u_range: tuple[float
     amp_stroke = np.array([q.amps.get("nes_stroke", np.nan) for q in pts])
     return Branch(sysm.name, origin, Ys[:, d + 1], Ys[:, d], np.array([q.amps[first_key] for q in pts]),
                   amp_stroke, mu, stable, Ys[:, :d], special, closed=end[1] == "loop", ends=end)
+
+
+def _branch_point(c: _Cont, sysm: System, cur: _Pt, new: _Pt, step: float, k: int, index: int) -> SpecialPoint:
+    """A branch point of cycles (type ``BP``) between ``cur`` and ``new``: located by a root of test
+    function ``k`` (``t_u`` on the mirror-image pair, ``∏(μ_i − 1)`` on the symmetric branch) where
+    the corrector converges there (``info["located"] = True``); the Newton matrix is singular at a
+    branch point, so where it does not the point is the linear interpolation of the test function
+    between the two branch points (``located`` False, accurate to the step). ``info`` has the
+    symmetry defect ``|φ_{T/2}(x0) + x0|`` (scaled) of the orbit: ≈ 0 for an orbit of the
+    odd-symmetric branch."""
+    sp = _locate(c, sysm, cur, step, k, "BP", index)
+    if sp is not None:
+        sp.info["located"] = True
+    else:
+        a, b = float(cur.tests[k]), float(new.tests[k])
+        w = a / (a - b) if a != b else 0.5
+        x0, T, u = c.split(cur.Y + w * (new.Y - cur.Y))
+        mu = cur.mu if w < 0.5 else new.mu
+        amps = {kk: cur.amps[kk] + w * (new.amps[kk] - cur.amps[kk]) for kk in cur.amps}
+        sp = SpecialPoint("BP", u, T, amps[next(iter(sysm.amp_funcs))], [complex(m) for m in mu], index,
+                          {"located": False, **amps}, x0=x0.copy())
+    if sp.x0 is not None:
+        sp.info["symmetry_defect"] = symmetry_defect(sysm, sp.x0, sp.period, sp.u)
+    return sp
+
+
+def symmetry_defect(sysm: System, x0: np.ndarray, T: float, u: float) -> float:
+    """``max_i |φ_{T/2}(x0) + x0|_i / scale_i``: 0 for an orbit of the odd-symmetric SWS that is its
+    own mirror image (``x(t + T/2) = −x(t)``), order of the amplitude for an asymmetric one."""
+    half = orbit_samples(sysm, x0, 0.5 * T, u)[-1]
+    return float(np.max(np.abs(half + x0) / sysm.scale))
 
 
 def _locate(c: _Cont, sysm: System, cur: _Pt, step: float, k: int, typ: str, index: int) -> SpecialPoint | None:
@@ -469,6 +519,8 @@ def _locate(c: _Cont, sysm: System, cur: _Pt, step: float, k: int, typ: str, ind
         g(s_root)
     except (ValueError, FloatingPointError, RuntimeError):
         return None
+    if s_root not in cache:  # the root is the previous point itself (its test value is 0)
+        return None
     Y, mu, _, _ = cache[s_root]
     x0, T, u = c.split(Y)
     nt = mu[1:]
@@ -483,7 +535,8 @@ def _locate(c: _Cont, sysm: System, cur: _Pt, step: float, k: int, typ: str, ind
         return None
     amps = _amplitudes(sysm, x0, T, u)
     info.update({k2: v for k2, v in amps.items()})
-    return SpecialPoint(typ, u, T, amps[next(iter(sysm.amp_funcs))], [complex(m) for m in mu], index, info)
+    return SpecialPoint(typ, u, T, amps[next(iter(sysm.amp_funcs))], [complex(m) for m in mu], index, info,
+                        x0=x0.copy())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -716,7 +769,8 @@ def continue_cycles(cfg: Config, nes: bool, u_range: Sequence[float] = (5.0, 45.
                     seeds: Sequence[float] | str | None = "auto", ds: float = 0.02, ds_min: float = 1e-5,
                     ds_max: float = 0.03, max_points: int = 400, seed_theta0: Sequence[float] = (0.003, 0.03, 0.1, 0.3),
                     from_hopf: bool = True, amp_min: float = 2.5e-3, step_scale: float = 1.0,
-                    progress: Callable[[str], None] | None = None) -> list[Branch]:
+                    progress: Callable[[str], None] | None = None,
+                    switch_branch_points: bool = False) -> list[Branch]:
     """Every branch of limit cycles of the SWS (``nes=False``, 3 states) or SWS + NES (5 states)
     over ``u_range`` [m/s]: from each Hopf point and from brute-force seeds at the speeds ``seeds``
     (``"auto"``: 9 speeds over the range; ``None``/empty: no seeds) × ``seed_theta0`` [rad].
@@ -724,7 +778,9 @@ def continue_cycles(cfg: Config, nes: bool, u_range: Sequence[float] = (5.0, 45.
     ``ds``, ``ds_min``, ``ds_max`` are arclength steps in the scaled variables (states over their
     typical size, u over 10 m/s). Each branch carries its special points (fold / PD / NS / hopf with
     exact u). A seed whose orbit already lies on a traced branch (1 %) is skipped. ``step_scale``
-    scales the RK4 step of the shooting (:func:`sws_system`; 0.5 for a half-step check)."""
+    scales the RK4 step of the shooting (:func:`sws_system`; 0.5 for a half-step check).
+    ``switch_branch_points``: at every branch point of cycles (type ``BP``) also trace the symmetric
+    branch through it (:func:`_switch_branch`; origin ``bp@U``)."""
     lo, hi = _check_range(u_range)
     if max_points < 2:
         raise ContinuationError(f"max_points = {max_points!r} is out of range: allowed >= 2")
@@ -799,7 +855,51 @@ def continue_cycles(cfg: Config, nes: bool, u_range: Sequence[float] = (5.0, 45.
                     break
             if parts:
                 branches.append(_join(parts))
+    if switch_branch_points:
+        for br in list(branches):
+            for sp in [q for q in br.special if q.type == "BP"]:
+                if sp.x0 is None or any(b is not br and _same_branch(b, sp.u, sp.amp_steer_angle, 0.02)
+                                        for b in branches if b.origin.startswith("bp@")):
+                    continue
+                say(f"branch switching at the branch point u = {sp.u:.4f} m/s")
+                sym = _switch_branch(sysm, br, sp, (lo, hi), ds, ds_min, ds_max, max_points, amp_min, hopf)
+                if sym is not None:
+                    branches.append(sym)
     return branches
+
+
+def _switch_branch(sysm: System, br: Branch, sp: SpecialPoint, u_range: tuple[float, float], ds: float,
+                   ds_min: float, ds_max: float, max_points: int, amp_min: float,
+                   hopf: Sequence[float], du: float = 0.02) -> Branch | None:
+    """The symmetric branch through a branch point ``sp`` reached on a pair of mirror-image orbits
+    (the symmetry-breaking pitchfork of cycles of the odd-symmetric SWS, x → −x). At the pitchfork
+    the orbit is its own mirror image, so ``(x(t) − x(t + T/2)) / 2`` is a symmetric orbit there;
+    it is converged by Newton at a speed ``du`` beyond the branch's extreme (where only the symmetric
+    orbit exists nearby, so the Newton matrix is regular; at the pitchfork itself it is singular)
+    and continued both ways."""
+    assert sp.x0 is not None
+    half = orbit_samples(sysm, sp.x0, 0.5 * sp.period, sp.u)[-1]
+    xs = 0.5 * (sp.x0 - half)
+    u_lo, u_hi = br.u_range
+    outward = -1.0 if abs(sp.u - u_lo) < abs(sp.u - u_hi) else 1.0
+    u_s = sp.u + outward * du
+    conv = converge_seed(sysm, xs, sp.period, u_s)
+    if conv is None:
+        return None
+    x0, T = conv
+    if symmetry_defect(sysm, x0, T, u_s) > 1e-3:
+        return None  # converged onto an asymmetric orbit, not the symmetric branch
+    parts = []
+    for direction in (1.0, -1.0):
+        Y0, t0 = _seed_tangent(sysm, x0, T, u_s, direction)
+        try:
+            parts.append(_continue(sysm, Y0, t0, u_range, ds, ds_min, ds_max, max_points, f"bp@{sp.u:.6g}",
+                                   amp_min, hopf))
+        except AnalysisError:
+            continue
+        if parts[-1].closed:
+            break
+    return _join(parts) if parts else None
 
 
 def _join(parts: list[Branch]) -> Branch:
@@ -848,13 +948,14 @@ def closed_branches(branches: Sequence[Branch]) -> list[Branch]:
 
 
 def branch_extremes(b: Branch) -> tuple[float, float]:
-    """(u_min, u_max) of a branch: the located folds at its ends where they are the extremes,
-    else the vertex of the parabola through the three points around the extreme."""
+    """(u_min, u_max) of a branch: the located folds (or located branch points) at its ends where
+    they are the extremes, else the vertex of the parabola through the three points around the extreme."""
     out = []
     for pick in (np.argmin, np.argmax):
         i = int(pick(b.u))
         ue = float(b.u[i])
-        f = [s.u for s in b.folds() if abs(s.u - ue) < 0.05]
+        f = [s.u for s in b.special if (s.type == "fold" or (s.type == "BP" and s.info.get("located")))
+             and abs(s.u - ue) < 0.05]
         if f:
             ue = float(min(f)) if pick is np.argmin else float(max(f))
         elif 0 < i < len(b) - 1 or b.closed:

@@ -22,7 +22,8 @@ from shimmy_ros.analysis.continuation import (
 from shimmy_ros.analysis.tables import Table
 from shimmy_ros.cli_common import Command, add_config_arguments, add_output_arguments, emit, load_cfg
 
-MARKERS = {"hopf": ("s", "tab:green"), "fold": ("^", "tab:red"), "PD": ("D", "tab:purple"), "NS": ("*", "tab:orange")}
+MARKERS = {"hopf": ("s", "tab:green"), "fold": ("^", "tab:red"), "PD": ("D", "tab:purple"), "NS": ("*", "tab:orange"),
+           "BP": ("P", "tab:brown")}
 
 
 def _floats(text: str, name: str) -> list[float]:
@@ -59,6 +60,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bf-time", type=float, default=40.0, help="settling time of each brute-force run [s]")
     p.add_argument("--bf-record", type=float, default=20.0, help="recorded time of each brute-force run, "
                    "classified by its Poincaré section [s] (a slowly modulated response needs >= 2 modulation periods)")
+    p.add_argument("--switch-bp", action="store_true",
+                   help="at every branch point of cycles (BP: the symmetry-breaking pitchfork where a pair of "
+                        "mirror-image orbits meets the symmetric one) also trace the symmetric branch")
     p.add_argument("--compare-damping", metavar="C2_LIST", default=None,
                    help="instead: the NES damping-law study (docs/global_dynamics.md): the isola with the linear "
                         "law and with nes.damping_law=piecewise_quadratic for each C_2 of the list [N s/m^3] "
@@ -223,7 +227,7 @@ def main(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         brs = continue_cycles(cfg, nes, (args.u_min, args.u_max), seeds=seeds, ds=args.ds, ds_max=args.ds_max,
                               ds_min=min(1e-5, args.ds), max_points=args.max_points, seed_theta0=theta0,
-                              step_scale=args.step_scale, progress=say)
+                              step_scale=args.step_scale, progress=say, switch_branch_points=args.switch_bp)
         t_cont = time.perf_counter() - t0
         say(f"[{m}] brute-force diagram: {len(bf_speeds)} speeds x {len(bf_theta0)} theta0")
         t0 = time.perf_counter()

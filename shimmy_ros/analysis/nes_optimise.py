@@ -28,6 +28,7 @@ from shimmy_ros.analysis.errors import AnalysisError
 from shimmy_ros.analysis.sweep import SweepEngine, SweepError
 from shimmy_ros.analysis.tables import Table, write_json
 from shimmy_ros.analysis.targets import (
+    ISOLA_CONT_FIELDS,
     PAPER_OPTIMA,
     SENSE,
     TARGET_UNITS,
@@ -36,6 +37,9 @@ from shimmy_ros.analysis.targets import (
     boa_curve,
     compute_targets,
     critical_uncertainty,
+    design_config,
+    isola_continuation,
+    isola_probe_speeds,
     minimise_epsilon,
     reference_amplitude,
     refine_target,
@@ -77,6 +81,127 @@ def target_tile(cfg: Config, omega_s2: list[float], zeta_s: list[float], speed: 
     """One tile of the map (a module-level function, so that Dask workers can import it)."""
     r = compute_targets(cfg, omega_s2, zeta_s, speed, TargetRule.from_dict(rule), a_ref)
     return r.to_arrays()
+
+
+def isola_tile(cfg: Config, omega_s2: list[float], zeta_s: list[float], u_probe: list[float],
+               theta0: list[float], u_range: list[float], ds_max: float, code: str = "") -> dict[str, np.ndarray]:
+    """One tile of the continuation-based isola map (:func:`~shimmy_ros.analysis.targets.isola_continuation`
+    per design). ``code`` (the continuation's source version) only enters the tile cache key."""
+    rows = [isola_continuation(design_config(cfg, w, z), u_probe, theta0, u_range, ds_max)
+            for w, z in zip(omega_s2, zeta_s, strict=True)]
+    return {k: np.array([r[k] for r in rows]) for k in ISOLA_CONT_FIELDS}
+
+
+@dataclass
+class IsolaComparison:
+    """u_is,min / u_is,max / Δu_is from the continuation on a sub-grid of a target map, beside the
+    brute-force values of the same designs (arrays (nW, nZ))."""
+
+    omega_s2: np.ndarray
+    zeta_s: np.ndarray
+    continuation: dict[str, np.ndarray]
+    bruteforce: dict[str, np.ndarray]
+    u_tol: float
+    u_probe: tuple[float, ...]
+    engine: str = ""
+    seconds: float = 0.0
+
+    def summary(self) -> dict[str, Any]:
+        """Where both find the isola: the differences of both ends (censored brute-force ends left
+        out); counts of the designs where only one of them finds it."""
+        c, b = self.continuation, self.bruteforce
+        fc, fb = np.isfinite(c["u_is_min"]), np.isfinite(b["u_is_min"])
+        out: dict[str, Any] = {"n_designs": int(fc.size), "both": int(np.sum(fc & fb)),
+                               "continuation_only": int(np.sum(fc & ~fb)), "bruteforce_only": int(np.sum(~fc & fb)),
+                               "neither": int(np.sum(~fc & ~fb)), "u_tol": self.u_tol}
+        for end, flag in (("u_is_min", "u_min_censored"), ("u_is_max", "u_max_censored")):
+            m = fc & fb & ~b[flag].astype(bool)
+            d = c[end][m] - b[end][m]
+            out[end] = {"n_compared": int(m.sum()), "max_abs_diff": float(np.max(np.abs(d))) if d.size else 0.0,
+                        "median_diff": float(np.median(d)) if d.size else 0.0,
+                        "n_within_u_tol": int(np.sum(np.abs(d) <= self.u_tol)),
+                        "n_censored": int(np.sum(fc & fb & b[flag].astype(bool)))}
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"omega_s2": self.omega_s2, "zeta_s": self.zeta_s, "continuation": self.continuation,
+                "bruteforce": self.bruteforce, "u_tol": self.u_tol, "u_probe": list(self.u_probe),
+                "engine": self.engine, "seconds": self.seconds, "summary": self.summary()}
+
+    def table(self) -> Table:
+        rows = []
+        for i, w in enumerate(self.omega_s2):
+            for j, z in enumerate(self.zeta_s):
+                row: dict[str, Any] = {"omega_s2": float(w), "zeta_s": float(z)}
+                row.update({f"{k}_cont": float(v[i, j]) for k, v in self.continuation.items()})
+                row.update({f"{k}_bf": float(v[i, j]) for k, v in self.bruteforce.items()})
+                rows.append(row)
+        return Table.from_rows(rows, {"omega_s2": "1/(m s)^2", "zeta_s": "1/s"})
+
+
+def isola_map(cfg: Config, maps: TargetMaps, every: int = 4, engine: SweepEngine | None = None,
+              theta0: Sequence[float] | None = None, u_range: Sequence[float] = (3.0, 60.0),
+              ds_max: float = 0.06, tile_size: int = 4) -> IsolaComparison:
+    """The isola targets from the continuation (§1) on every ``every``-th design of ``maps`` in both
+    directions (a coarser grid: one continuation per design), on the sweep engine, beside the
+    brute-force values of the same designs (taken from ``maps``)."""
+    if every < 1:
+        raise SweepError(f"every = {every} is out of range: allowed >= 1")
+    if tile_size < 1:
+        raise SweepError(f"tile_size = {tile_size} is out of range: allowed >= 1")
+    from shimmy_ros.analysis.sweep import code_version
+
+    engine = engine or SweepEngine(serial=True, progress=False)
+    i = np.arange(0, maps.omega_s2.size, every)
+    j = np.arange(0, maps.zeta_s.size, every)
+    I, J = np.meshgrid(i, j, indexing="ij")
+    fw, fz = maps.omega_s2[I.ravel()], maps.zeta_s[J.ravel()]
+    probes = list(isola_probe_speeds(maps.rule, maps.speed))
+    th = [maps.rule.theta_high] if theta0 is None else [float(t) for t in theta0]
+    code = code_version(("shimmy_ros.analysis.continuation", "shimmy_ros.core.shooting"))
+    tiles = [{"cfg": cfg, "omega_s2": fw[s:s + tile_size].tolist(), "zeta_s": fz[s:s + tile_size].tolist(),
+              "u_probe": probes, "theta0": th, "u_range": [float(u) for u in u_range], "ds_max": float(ds_max),
+              "code": code} for s in range(0, fw.size, tile_size)]
+    t0 = time.perf_counter()
+    res = engine.map("shimmy_ros.analysis.nes_optimise:isola_tile", tiles, desc="isola by continuation")
+    seconds = time.perf_counter() - t0
+    cont = {k: np.concatenate([r[k] for r in res]).reshape(I.shape) for k in ISOLA_CONT_FIELDS}
+    bf = {k: maps.values[k][I, J] for k in ("u_is_min", "u_is_max", "du_is", "u_min_censored", "u_max_censored")}
+    return IsolaComparison(maps.omega_s2[i], maps.zeta_s[j], cont, bf, maps.rule.u_tol, tuple(probes),
+                           engine.describe, seconds)
+
+
+def plot_isola_comparison(cmp: IsolaComparison, path: str | Path) -> Path:
+    """Continuation-based u_is,min / u_is,max / Δu_is (top) and continuation − brute force (bottom;
+    hatched: brute-force end censored at the scan edge)."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8.5), constrained_layout=True)
+    for k, t in enumerate(("u_is_min", "u_is_max", "du_is")):
+        for row, (v, title, cmap) in enumerate((
+                (cmp.continuation[t], f"{t} from the continuation [m/s]", "viridis"),
+                (cmp.continuation[t] - cmp.bruteforce[t], f"{t}: continuation − brute force [m/s]", "coolwarm"))):
+            ax = axes[row, k]
+            vm = np.ma.masked_invalid(v)
+            kw: dict[str, Any] = {"shading": "nearest", "cmap": cmap}
+            if row == 1:
+                lim = float(np.nanmax(np.abs(v))) if np.isfinite(v).any() else 1.0
+                kw.update(vmin=-max(lim, cmp.u_tol), vmax=max(lim, cmp.u_tol))
+            m = ax.pcolormesh(cmp.zeta_s, cmp.omega_s2, vm, **kw)
+            fig.colorbar(m, ax=ax)
+            if row == 1 and t != "du_is":
+                flag = cmp.bruteforce["u_min_censored" if t == "u_is_min" else "u_max_censored"].astype(bool)
+                ii, jj = np.nonzero(flag)
+                ax.plot(cmp.zeta_s[jj], cmp.omega_s2[ii], "kx", ms=6, label="brute force censored")
+                if ii.size:
+                    ax.legend(fontsize=7)
+            ax.set_yscale("log")
+            ax.set_title(title, fontsize=10)
+            ax.set_xlabel("ζ_s [1/s]")
+            ax.set_ylabel("ω_s² [1/(m s)²]")
+    fig.suptitle(f"isola from the continuation vs brute force ({cmp.omega_s2.size} × {cmp.zeta_s.size} designs; "
+                 f"seeds at {', '.join(f'{u:g}' for u in cmp.u_probe)} m/s; brute-force bisection u_tol = "
+                 f"{cmp.u_tol:g} m/s)")
+    return _save(fig, path)
 
 
 @dataclass
@@ -309,6 +434,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tile-size", type=int, default=None, help="grid points per tile (default: one ω_s² row)")
     p.add_argument("--no-continuation", action="store_true",
                    help="skip the isola range by periodic-orbit continuation at the paper's designs")
+    p.add_argument("--isola", choices=("bruteforce", "continuation"), default="bruteforce",
+                   help="'continuation': also map u_is,min/u_is,max/Δu_is from the periodic-orbit continuation "
+                        "on a coarser sub-grid (--isola-every) and compare with the brute-force map there")
+    p.add_argument("--isola-every", type=int, default=4,
+                   help="sub-grid of the continuation isola map: every N-th design in both directions (default 4)")
     add_engine_arguments(p)
 
 
@@ -358,6 +488,7 @@ def main(a: argparse.Namespace) -> int:
         refine_all(cfg, maps, max_eval=a.refine_evals)
     if not a.no_step_check:
         step_check(cfg, maps, a.step_check_every)
+    iso = isola_map(cfg, maps, a.isola_every, engine) if a.isola == "continuation" else None
     rob: list[dict[str, Any]] = []
     speeds = [float(x) for x in a.robust_speeds.split(",") if x.strip()]
     if speeds:
@@ -367,6 +498,8 @@ def main(a: argparse.Namespace) -> int:
     data["epsilon_minimisation"] = [e.to_dict() for e in eps]
     data["robustness"] = rob
     data["isola_check"] = [] if a.no_continuation else isola_check(cfg, a.speed, rule)
+    if iso is not None:
+        data["isola_continuation"] = iso.to_dict()
     boa_speeds = [float(x) for x in a.boa_speeds.split(",") if x.strip()]
     data["boa_curve"] = boa_curve(cfg, boa_speeds, rule) if boa_speeds else []
     files = [write_json(out / "nes_optimise.json", data), maps.table().to_csv(out / "nes_targets.csv"),
@@ -376,6 +509,9 @@ def main(a: argparse.Namespace) -> int:
              if data["boa_curve"] else None,
              plot_maps(maps, out / "nes_targets.png", data["epsilon_minimisation"]),
              plot_robustness_bisection(rob, out / "robustness_critical.png") if rob else None]
+    if iso is not None:
+        files += [iso.table().to_csv(out / "isola_continuation.csv"),
+                  plot_isola_comparison(iso, out / "isola_continuation.png")]
     summary = summary_text(data)
     emit(a, {**data, "files": [str(f) for f in files if f]}, summary + f"\nwritten to {out}/")
     return 0
@@ -384,7 +520,7 @@ def main(a: argparse.Namespace) -> int:
 def isola_check(cfg: Config, speed: float, rule: TargetRule) -> list[dict[str, Any]]:
     """u_is,min/u_is,max at the paper's three designs: brute force (this module's definition) beside
     the continuation's folds of cycles (:mod:`shimmy_ros.analysis.continuation`)."""
-    from shimmy_ros.analysis.targets import design_config, isola_range_continuation
+    from shimmy_ros.analysis.targets import isola_range_continuation
 
     rows = []
     for name, d in PAPER_OPTIMA.items():
@@ -431,6 +567,15 @@ def summary_text(data: dict[str, Any]) -> str:
                      f"brute force {r['bruteforce'][0]:.2f}–{r['bruteforce'][1]:.2f} m/s, continuation folds "
                      f"{r['continuation'][0]:.2f}–{r['continuation'][1]:.2f} m/s; ε = {r['epsilon']:.3f}, "
                      f"A_BOA = {r['A_BOA']:.4g} rad")
+    ic = data.get("isola_continuation")
+    if ic:
+        sm = ic["summary"]
+        ends = "; ".join(f"{e} max |diff| {sm[e]['max_abs_diff']:.3g} m/s, {sm[e]['n_within_u_tol']} of "
+                         f"{sm[e]['n_compared']} within u_tol = {sm['u_tol']:g}" for e in ("u_is_min", "u_is_max"))
+        lines.append(f"  isola from the continuation on {sm['n_designs']} designs ({ic['engine']}, "
+                     f"{ic['seconds']:.0f} s): both find it {sm['both']}, continuation only "
+                     f"{sm['continuation_only']}, brute force only {sm['bruteforce_only']}, neither "
+                     f"{sm['neither']}; {ends}")
     if data.get("boa_curve"):
         lines.append("  A_BOA vs speed (configuration's NES): " + ", ".join(
             f"{r['speed']:g}: {r['A_BOA']:.4g}" for r in data["boa_curve"]) + " rad")

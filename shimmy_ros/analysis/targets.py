@@ -324,7 +324,7 @@ def isola_range_continuation(cfg: Config) -> tuple[float, float] | None:
     return float(lo), float(hi)
 
 
-ISOLA_CONT_FIELDS = ("u_is_min", "u_is_max", "du_is", "n_closed", "n_open")
+ISOLA_CONT_FIELDS = ("u_is_min", "u_is_max", "du_is", "u_stable_min", "u_stable_max", "n_closed", "n_open")
 """Per-design results of :func:`isola_continuation` (the continuation's isola targets and counts)."""
 
 
@@ -341,7 +341,9 @@ def isola_continuation(cfg: Config, u_probe: Sequence[float], theta0: Sequence[f
     target is the union of the speeds with a high attractor. NaN (Δu_is = 0) when no seed is a
     periodic orbit on a closed branch: the high attractor is quasi-periodic at every probe speed,
     or there is none. Also the counts ``n_closed`` and ``n_open`` (traced branches that did not
-    close: they end at a Hopf point or the speed range); both 0: no periodic seed."""
+    close: they end at a Hopf point or the speed range); both 0: no periodic seed. ``u_stable_min``,
+    ``u_stable_max``: the extreme speeds of the *stable* points of those branches (the range in which
+    a stable large periodic orbit exists: what a brute-force run can land on)."""
     from shimmy_ros.analysis.continuation import branch_extremes, closed_branches, continue_cycles
 
     lo, hi = float(u_range[0]), float(u_range[1])
@@ -351,13 +353,16 @@ def isola_continuation(cfg: Config, u_probe: Sequence[float], theta0: Sequence[f
     brs = continue_cycles(cfg, True, (lo, hi), seeds=probes, seed_theta0=list(theta0), from_hopf=False,
                           ds_max=ds_max)
     loops = closed_branches(brs)
-    out = {"u_is_min": float("nan"), "u_is_max": float("nan"), "du_is": 0.0, "n_closed": float(len(loops)),
-           "n_open": float(len(brs) - len(loops))}
+    out = {"u_is_min": float("nan"), "u_is_max": float("nan"), "du_is": 0.0, "u_stable_min": float("nan"),
+           "u_stable_max": float("nan"), "n_closed": float(len(loops)), "n_open": float(len(brs) - len(loops))}
     if loops:
         ext = [branch_extremes(b) for b in loops]
         out["u_is_min"] = min(e[0] for e in ext)
         out["u_is_max"] = max(e[1] for e in ext)
         out["du_is"] = out["u_is_max"] - out["u_is_min"]
+        us = np.concatenate([b.u[b.stable] for b in loops])
+        if us.size:
+            out["u_stable_min"], out["u_stable_max"] = float(us.min()), float(us.max())
     return out
 
 
