@@ -188,6 +188,10 @@ def plot_isola_comparison(cmp: IsolaComparison, path: str | Path) -> Path:
                 kw.update(vmin=-max(lim, cmp.u_tol), vmax=max(lim, cmp.u_tol))
             m = ax.pcolormesh(cmp.zeta_s, cmp.omega_s2, vm, **kw)
             fig.colorbar(m, ax=ax)
+            for r_ in range(v.shape[0]):  # the value in every cell (a coarse grid)
+                for c_ in range(v.shape[1]):
+                    ax.text(cmp.zeta_s[c_], cmp.omega_s2[r_], "-" if not np.isfinite(v[r_, c_]) else
+                            f"{v[r_, c_]:.2f}", ha="center", va="center", fontsize=7)
             if row == 1 and t != "du_is":
                 flag = cmp.bruteforce["u_min_censored" if t == "u_is_min" else "u_max_censored"].astype(bool)
                 ii, jj = np.nonzero(flag)
@@ -625,6 +629,14 @@ def report_section(results_dir: str | Path = "out/nes_optimise", basins_dir: str
             bf, co = r["bruteforce"], r["continuation"]
             md.append(f"| isola u_is,min–u_is,max at the paper's {r['design']} design | - | brute force "
                       f"{_fmt(bf[0])}–{_fmt(bf[1])} m/s; continuation folds {_fmt(co[0])}–{_fmt(co[1])} m/s |")
+        ic = d.get("isola_continuation")
+        if ic:
+            sm = ic["summary"]
+            md.append(f"| isola from the continuation on {sm['n_designs']} designs (`--isola continuation`) | - | "
+                      f"both find it at {sm['both']}, continuation only {sm['continuation_only']}, brute force only "
+                      f"{sm['bruteforce_only']}; " + "; ".join(
+                          f"{e}: max difference {sm[e]['max_abs_diff']:.3g} m/s, {sm[e]['n_within_u_tol']} of "
+                          f"{sm[e]['n_compared']} within {sm['u_tol']:g} m/s" for e in ("u_is_min", "u_is_max")) + " |")
         sc = d.get("step_check") or {}
         if sc:
             md.append(f"\nStep check: {sc['n_points']} designs at dt = {sc['dt'] * 1e3:g} ms and "
@@ -634,7 +646,7 @@ def report_section(results_dir: str | Path = "out/nes_optimise", basins_dir: str
                       + f"; designs whose low response changes: {sc['attractor_mismatch']}.")
         md.append(f"\nMaps: {len(d['omega_s2'])} × {len(d['zeta_s'])} designs, dt = {d['dt'] * 1e3:g} ms, "
                   f"{d['engine']}, {d['seconds']:.0f} s. Definitions: docs/nes_design.md.")
-        for f in ("nes_targets.png", "robustness_critical.png"):
+        for f in ("nes_targets.png", "robustness_critical.png", "isola_continuation.png"):
             if (res / f).exists():
                 figs.append(str(res / f))
     for j2 in sorted(bas.glob("basin_*.json")) if bas.exists() else []:
