@@ -225,3 +225,75 @@ def test_followers_topics_are_namespace_relative(ros_env: dict[str, str]) -> Non
                 est.destroy_node()
         finally:
             rclpy.try_shutdown(context=c)
+
+
+def _event(node: str, **values: float) -> Any:
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterEvent
+    from rclpy.parameter import Parameter
+
+    return ParameterEvent(node=node, changed_parameters=[
+        ParameterMsg(name=k, value=Parameter(k, value=v).get_parameter_value()) for k, v in values.items()])
+
+
+def test_steer_by_wire_friction_limit_follows_the_simulations_tyre_mu(ctx: Any) -> None:
+    """A tyre.mu change of chassis_sim (its /parameter_events) moves the friction limit; events of
+    other nodes and other keys do not; friction.source '' keeps friction.mu."""
+    from rclpy.parameter import Parameter
+
+    from shimmy_ros.core.params import default_config
+    from shimmy_ros.core.validity import friction_coefficient
+    from shimmy_ros.nodes.steer_by_wire import SteerByWire
+
+    node = SteerByWire(context=ctx)
+    fixed = SteerByWire([Parameter("friction.source", value="")], context=ctx)
+    try:
+        mu0 = node.friction_mu()
+        assert node.friction_source == "/chassis_sim" and mu0 == node.v["friction.mu"]
+        limit0 = node.ctl.params.friction_yaw_rate(20.0)
+        node._on_parameter_event(_event("/other_node", **{"tyre.mu": 0.2}))
+        node._on_parameter_event(_event("/chassis_sim", **{"simulation.speed": 30.0}))
+        assert node.friction_mu() == mu0 and node.friction_updates == 0
+        node._on_parameter_event(_event("/chassis_sim", **{"tyre.mu": 0.25}))
+        expected = friction_coefficient(default_config().replace(**{"tyre.mu": 0.25}))
+        assert node.friction_mu() == expected and node.friction_updates == 1
+        assert node.ctl.params.friction_mu == expected
+        assert node.ctl.params.friction_yaw_rate(20.0) == pytest.approx(limit0 * expected / mu0, rel=1e-12)
+        # another law parameter set at runtime keeps the followed mu
+        assert node.set_parameters([Parameter("yaw_rate_gain", value=0.5)])[0].successful
+        assert node.ctl.params.friction_mu == expected
+        assert fixed.friction_source == "" and not hasattr(fixed, "sub_parameter_events")
+    finally:
+        node.destroy_node()
+        fixed.destroy_node()
+
+
+def test_steer_by_wire_follows_a_tyre_mu_set_on_a_running_chassis_sim(ctx: Any) -> None:
+    """Through DDS: set tyre.mu on an in-process chassis_sim; steer_by_wire's limit follows."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from shimmy_ros.core.params import default_config
+    from shimmy_ros.core.validity import friction_coefficient
+    from shimmy_ros.nodes.chassis_sim import ChassisSim
+    from shimmy_ros.nodes.steer_by_wire import SteerByWire
+
+    sbw = SteerByWire(context=ctx)
+    sim = ChassisSim(context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(sbw)
+    ex.add_node(sim)
+    expected = friction_coefficient(default_config().replace(**{"tyre.mu": 0.3}))
+    try:
+        deadline = time.monotonic() + 10.0
+        while sbw.sub_parameter_events.get_publisher_count() < 2 and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        assert sim.set_parameters([Parameter("tyre.mu", value=0.3)])[0].successful
+        deadline = time.monotonic() + 10.0
+        while sbw.friction_mu() != expected and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        sim.destroy_node()
+        sbw.destroy_node()
+    assert sbw.friction_mu() == expected

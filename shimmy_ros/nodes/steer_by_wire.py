@@ -20,6 +20,7 @@ counted and reported on ``/diagnostics`` (WARN).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import struct
 from collections.abc import Mapping, Sequence
@@ -28,10 +29,11 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
+from rcl_interfaces.msg import ParameterEvent
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
-from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_parameter_events
 from rclpy.serialization import deserialize_message
 from shimmy_msgs.msg import BodyState, ShimmyEstimate, SteeringCommand
 
@@ -58,6 +60,9 @@ INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=R
                        durability=DurabilityPolicy.VOLATILE)
 _D = SteeringLawParams()
 _V = default_config().vehicle
+# chassis_sim parameters that the friction limit depends on (core.validity.friction_coefficient)
+FRICTION_KEYS = ("tyre.mu", "tyre.B", "tyre.C", "tyre.E", "tyre.F_z", "vehicle.m_v", "vehicle.l_f", "vehicle.l_r",
+                 "vehicle.g", "vehicle.wheel_loads")
 
 # ROS parameter name -> SteeringLawParams field
 LAW_FIELDS = {
@@ -96,6 +101,9 @@ NODE_SPECS: tuple[ParamSpec, ...] = (
     node_spec("friction.mu", _D.friction_mu, "", "peak tyre-road friction coefficient of the friction limit "
               "(must match the chassis' tyre.mu; default: tyre.mu times the Magic Formula peak factor)", 0.0, 3.0,
               lo_open=True),
+    node_spec("friction.source", "chassis_sim", "", "node whose tyre parameters (tyre.mu, B, C, E, loads) the "
+              "friction limit follows while running, through its /parameter_events (a relative name is in this "
+              "node's namespace); '': friction.mu only", kind="str", runtime=False),
     node_spec("friction.fraction", _D.friction_fraction, "", "the yaw-rate demand is limited to u*|r_d| <= "
               "friction.fraction * friction.mu * g", 0.0, 1.0, lo_open=True),
     node_spec("min_speed", _D.min_speed, "m/s", "speed used by the law below this speed", 0.0, 100.0,
@@ -146,6 +154,16 @@ class SteerByWire(ParameterNode):
         self.params = NodeParameters(self, NODE_SPECS, build, self._on_change)
         self.v: dict[str, Any] = self.params.declare()
         self.ctl = SteeringController(self.v["law"], rate=self.v["rate"])
+        # the friction limit follows the simulation's tyre parameters (friction.source)
+        self._friction_mu: float | None = None  # from the source's parameters; None: friction.mu
+        self._source_params: dict[str, Any] = {}
+        self.friction_updates = 0
+        source = self.v["friction.source"]
+        ns = self.get_namespace().rstrip("/")
+        self.friction_source = "" if not source else source if source.startswith("/") else f"{ns}/{source}"
+        if self.friction_source:
+            self.sub_parameter_events = self.create_subscription(
+                ParameterEvent, "/parameter_events", self._on_parameter_event, qos_profile_parameter_events)
         self.pub = self.create_publisher(SteeringCommand, "steering/command", QOS)
         # lock-step fast mode: ~/step_ack after each command, granting up to the next control instant
         self.step_ack = lockstep.FollowerAck(self)
@@ -180,9 +198,46 @@ class SteerByWire(ParameterNode):
             f"{'on' if self.v['filter.enabled'] else 'off'} (cut-off {self.v['filter.cutoff_ratio']:g} x shimmy "
             "frequency)")
 
+    def _law(self) -> SteeringLawParams:
+        law: SteeringLawParams = self.v["law"]
+        return law if self._friction_mu is None else dataclasses.replace(law, friction_mu=self._friction_mu)
+
+    def friction_mu(self) -> float:
+        """The μ of the friction limit in use: from friction.source's parameters once it has
+        published them, else the parameter friction.mu."""
+        return self.v["friction.mu"] if self._friction_mu is None else self._friction_mu
+
+    def _on_parameter_event(self, msg: ParameterEvent) -> None:
+        """friction.source declared or changed tyre / vehicle parameters: the friction limit uses
+        μ = core.validity.friction_coefficient of them (the defaults for keys not seen)."""
+        if msg.node != self.friction_source:
+            return
+        values = {p.name: parameter_value_to_python(p.value) for p in (*msg.new_parameters, *msg.changed_parameters)
+                  if p.name in FRICTION_KEYS}
+        if not values:
+            return
+        from shimmy_ros.core.errors import ConfigError
+        from shimmy_ros.core.validity import friction_coefficient
+
+        seen = {**self._source_params, **values}
+        try:
+            mu = friction_coefficient(default_config().replace(**seen))
+        except (ConfigError, ValueError, TypeError) as err:
+            self.get_logger().warning(f"friction limit: parameters of {self.friction_source} not used ({err})")
+            return
+        self._source_params = seen
+        if mu != self._friction_mu:
+            self._friction_mu = mu
+            self.friction_updates += 1
+            self.ctl.set_params(self._law())
+            self.get_logger().info(
+                f"friction limit follows {self.friction_source}: "
+                + ", ".join(f"{k} = {v!r}" for k, v in values.items())
+                + f" -> mu = {mu:.6g} (|r_d| <= {self.v['friction.fraction']:g} x mu x g / u)")
+
     def _on_change(self, changed: dict[str, Any], v: dict[str, Any]) -> None:
         self.v = v
-        self.ctl.set_params(v["law"])
+        self.ctl.set_params(self._law())
         if "diagnostics_period" in changed:
             self._diag_timer.cancel()
             self._diag_timer = self.create_timer(v["diagnostics_period"], self._diagnostics,
@@ -266,8 +321,8 @@ class SteerByWire(ParameterNode):
             if not (self.last_output is not None and self.last_output.friction_limited):
                 self.get_logger().warning(
                     f"yaw-rate demand limited by friction at t = {b.t:.3f} s: |r_d| <= {out.yaw_rate_limit:.4g} rad/s "
-                    f"at u = {b.v_x:g} m/s (friction.fraction {self.v['friction.fraction']:g} x friction.mu "
-                    f"{self.v['friction.mu']:g} x g)", throttle_duration_sec=1.0)
+                    f"at u = {b.v_x:g} m/s (friction.fraction {self.v['friction.fraction']:g} x mu "
+                    f"{self.friction_mu():g} x g)", throttle_duration_sec=1.0)
             self.friction_limited += 1
             self._period["friction_limited"] += 1
         self.last_output = out
@@ -280,7 +335,10 @@ class SteerByWire(ParameterNode):
             "sim_time": self._t_body if self._t_body is not None else "none",
             "cmd_vel_received": self.cmd_vel_received, "cmd_vel_refused_nonfinite": self.cmd_vel_refused,
             "cmd_vel_clamped": self.cmd_vel_clamped, "friction_limited": self.friction_limited,
-            "last_cmd_vel_issue": self.last_cmd_vel_issue or "none", "max_yaw_rate": self.v["max_yaw_rate"]}
+            "last_cmd_vel_issue": self.last_cmd_vel_issue or "none", "max_yaw_rate": self.v["max_yaw_rate"],
+            "friction_mu": self.friction_mu(),
+            "friction_mu_from": (f"{self.friction_source} ({self.friction_updates} updates)"
+                                 if self._friction_mu is not None else "parameter friction.mu")}
         if out is not None:
             values.update(reference=list(out.reference), yaw_rate_demand=out.yaw_rate_demand,
                           yaw_rate_friction_limit=out.yaw_rate_limit,
