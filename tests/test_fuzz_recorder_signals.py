@@ -16,9 +16,10 @@
   With chunks closed by size only (768 KiB, ~13 s of this stream), nearly everything was lost.
 
 All the recorders of both tests run at once (one module fixture, one publisher, each recorder
-its own bag); each signal is sent when its moment comes (a moment "after recording" counts from
-when that recorder printed it), so the module takes seconds. ``SHIMMY_FUZZ_LONG=1`` runs 4x as
-many random delays, twice the writing-phase signals and twice the kills.
+its own bag; the long run 13 at a time); each signal is sent when its moment comes (a moment
+"after recording" counts from when that recorder printed it), so the module lasts about as long
+as its slowest recorder. ``SHIMMY_FUZZ_LONG=1`` runs 4x as many random delays, twice the
+writing-phase signals and twice the kills.
 """
 
 from __future__ import annotations
@@ -41,11 +42,11 @@ from shimmy_ros.nodes.lifecycle import blocked_stop_signals
 from shimmy_ros.recording.recover import is_complete
 from shimmy_ros.recording.recover import main as recover_main
 
-pytestmark = [pytest.mark.ros, pytest.mark.fuzz]
-
 ROOT = Path(__file__).resolve().parents[1]
 PUBLISH_SCRIPT = str(ROOT / "tests" / "test_recording_node.py")
 LONG = os.environ.get("SHIMMY_FUZZ_LONG", "") not in ("", "0")
+# setup of the module fixture included: 13 recorders at once take up to ~2 min on a loaded 2-core VM
+pytestmark = [pytest.mark.ros, pytest.mark.fuzz, pytest.mark.timeout(1200 if LONG else 600)]
 SEED = 8
 FIXED_DELAYS = [0.0, 0.0, 0.05, 0.2, 0.4]  # s after the start: start-up, imports, rclpy init
 N_RANDOM = 12 if LONG else 3  # seeded delays in 0-3 s after the start
@@ -54,6 +55,7 @@ N_KILL = 6 if LONG else 3  # SIGKILL 1.5-4 s after "recording /wheel_states"
 CHUNK_INTERVAL = 0.5  # s, of the recorders that are killed
 RATE = 200.0  # messages per second of the one publisher
 RECORDING = "recording /wheel_states ["
+BATCH = 13  # recorders at once (the default run: all of them)
 
 
 def _delays(n_random: int) -> list[float]:
@@ -129,46 +131,55 @@ def _plan() -> Plan:
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> Iterator[list[Run]]:
-    """Every run of this module at once: one publisher, all the recorders started together, each
-    signal sent at its moment; yields the runs once every recorder has ended."""
+    """Every run of this module, BATCH recorders at a time (all of the default run at once): one
+    publisher, each signal sent at its moment; yields the runs once every recorder has ended."""
     lease = reserve_domain_id()
     tmp = tmp_path_factory.mktemp("fuzz_recorder")
     env = ros_subprocess_env(lease.domain_id, tmp)
     procs: list[RosProcess] = []
     try:
-        pub = RosProcess([PUBLISH_SCRIPT, "publish", "--rate", f"{RATE:g}", "--count", str(int(RATE * 120)),
-                          "--wait", "120"], env, tmp / "publisher.log", stop_timeout=20.0)
+        pub = RosProcess([PUBLISH_SCRIPT, "publish", "--rate", f"{RATE:g}", "--count", str(int(RATE * 900)),
+                          "--wait", "240"], env, tmp / "publisher.log", stop_timeout=20.0)
         procs.append(pub)
         out: list[Run] = []
-        for k, (kind, anchor, sigs, extra) in enumerate(_plan()):
-            bags = tmp / f"bags{k}"
-            with blocked_stop_signals():  # inherited mask: a signal before the handlers waits for them
-                proc = RosProcess(["-m", "shimmy_ros.nodes.recorder", "-o", str(bags), "--topics", "/wheel_states",
-                                   *extra], env, tmp / f"rec{k}.log", stop_timeout=30.0)
-            procs.append(proc)
-            out.append(Run(k, kind, anchor, sigs, proc, bags))
-        deadline = time.monotonic() + 120.0
-        while any(r.due() is not None or r.t_anchor is None for r in out):
-            now = time.monotonic()
-            assert now < deadline, [(r.describe(), r.proc.output()[-500:]) for r in out if r.t_anchor is None]
-            for r in out:
-                if r.t_anchor is None and r.proc.wait_for_output(RECORDING, 0):
-                    r.t_anchor = now
-                due = r.due()
-                if due is not None and due <= now:
-                    t, sig = r.signals[len(r.sent)]
-                    if sig == signal.SIGKILL:
-                        r.kill_ns = time.time_ns()
-                    r.proc.send_signal(sig)
-                    r.sent.append((now - (r.t_anchor or now), sig.name))
-            time.sleep(0.005)
-        for r in out:
-            r.rc = r.proc.wait(60)
+        plan = _plan()
+        for first in range(0, len(plan), BATCH):
+            batch: list[Run] = []
+            for k, (kind, anchor, sigs, extra) in enumerate(plan[first:first + BATCH], start=first):
+                bags = tmp / f"bags{k}"
+                with blocked_stop_signals():  # inherited mask: a signal before the handlers waits for them
+                    proc = RosProcess(["-m", "shimmy_ros.nodes.recorder", "-o", str(bags), "--topics",
+                                       "/wheel_states", *extra], env, tmp / f"rec{k}.log", stop_timeout=30.0)
+                procs.append(proc)
+                batch.append(Run(k, kind, anchor, sigs, proc, bags))
+            _drive(batch)
+            out += batch
         yield out
     finally:
         for proc in reversed(procs):
             proc.stop()
         lease.release()
+
+
+def _drive(batch: list[Run]) -> None:
+    """Send every signal of the batch at its moment, then wait for each recorder's end."""
+    deadline = time.monotonic() + 240.0  # a hang bound: 13 recorders start in 50-110 s at load 20-30
+    while any(r.due() is not None or r.t_anchor is None for r in batch):
+        now = time.monotonic()
+        assert now < deadline, [(r.describe(), r.proc.output()[-500:]) for r in batch if r.t_anchor is None]
+        for r in batch:
+            if r.t_anchor is None and r.proc.wait_for_output(RECORDING, 0):
+                r.t_anchor = now
+            due = r.due()
+            if due is not None and due <= now:
+                _t, sig = r.signals[len(r.sent)]
+                if sig == signal.SIGKILL:
+                    r.kill_ns = time.time_ns()
+                r.proc.send_signal(sig)
+                r.sent.append((now - (r.t_anchor or now), sig.name))
+        time.sleep(0.005)
+    for r in batch:
+        r.rc = r.proc.wait(60)
 
 
 def test_signal_at_any_moment_leaves_a_finished_bag(runs: list[Run]) -> None:
