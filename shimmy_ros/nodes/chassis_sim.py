@@ -165,7 +165,7 @@ TOPICS = (
      "a validity change"),
 )
 MAX_LAG = 0.25  # s behind schedule before a real-time resync
-FAST_SPIN_PERIOD = 2e-3  # s of wall time between executor passes while waiting for lock-step followers
+FAST_SPIN_PERIOD = 2e-3  # s of wall time: longest single wait of the lock-step wait loop
 # fast mode: s of wall time between executor passes (services, parameters, QoS events) while the
 # simulation runs; steering commands and acks are taken straight from their subscriptions every
 # cycle / wait (an executor pass costs ≈ 0.1 ms of Python, half the cost of a 200 Hz cycle)
@@ -455,10 +455,12 @@ class ChassisSim(ParameterNode):
         # hand-written CDR (convert.StateEncoder): publishing bytes skips building message objects
         b = self.encoder.encode(t, v.state, fy, v.steer_reference, v.nes_lever, fnes, v.nes_enabled, v.speed,
                                 status)
+        # the body state first: steer_by_wire computes its command from it (the lock-step round trip
+        # starts while the rest is published); then the wheel states (the estimator, the recorder's acks)
+        self.pub_body.publish(b["body"])
         self.pub_wheels.publish(b["wheels"])
         self._pub_times.append(time.monotonic())
         self.pub_nes.publish(b["nes"])
-        self.pub_body.publish(b["body"])
         if self._states_published % self.st.pose_every == 0:  # pose_rate (from the initial state on)
             self.pub_pose.publish(b["pose"])
             self.pub_twist.publish(b["twist"])
@@ -743,8 +745,8 @@ class ChassisSim(ParameterNode):
 
     def _hold(self, executor: Executor, stop: StopFlag) -> None:
         """Lock-step: return when no live follower holds the period that starts now (acks and
-        commands are taken straight from their subscriptions; services, parameters and
-        liveliness events are served every FAST_SPIN_PERIOD while waiting)."""
+        commands are taken straight from their subscriptions; a service or parameter request is
+        served as soon as it arrives, liveliness events every FAST_SERVE_PERIOD while waiting)."""
         hub, barrier = self.hub, self.hub.barrier
         t_ns = lockstep.to_ns(self.sim_time)
         if not barrier.holds(t_ns):  # granted: nothing to take (acks are taken when it holds)
@@ -756,9 +758,13 @@ class ChassisSim(ParameterNode):
         subs = [*hub.subs.values(), self._cmd_sub]
         first = t_ns == 0
         start = time.monotonic()
-        # no executor pass at the start of a wait: the acks come through the wait set at once, an
-        # executor pass only every FAST_SPIN_PERIOD of waiting (services, parameters, events)
-        next_spin = min(self._next_spin, start + FAST_SPIN_PERIOD)
+        # No executor pass at the start of a wait: the acks come through the wait set at once. While
+        # waiting, a service request (~/reset, ~/kick, parameters: e.g. the experiment runner's
+        # step) wakes the wait and is served at once; other callbacks (QoS events) every
+        # FAST_SERVE_PERIOD. (An executor pass on every wake-up took CPU from the very followers
+        # the simulation waits for, on two cores.)
+        services = list(self.services)
+        requested = False
         while not stop and rclpy.ok():
             lockstep.take_and_dispatch(self._cmd_sub)
             hub.take()
@@ -769,9 +775,8 @@ class ChassisSim(ParameterNode):
             for f in waiting:
                 self.lockstep_held_by[f.label] = self.lockstep_held_by.get(f.label, 0) + 1
             now = time.monotonic()
-            if now >= next_spin:
+            if requested or now >= self._next_spin:
                 spin_ready(executor)
-                next_spin = now + FAST_SPIN_PERIOD
                 self._next_spin = now + FAST_SERVE_PERIOD
             if now >= self._next_discover:  # new ack topics (a follower started later joins with its first ack)
                 if hub.discover():
@@ -787,7 +792,8 @@ class ChassisSim(ParameterNode):
                                                   "starting without it (it joins with its first ack)")
                 first = False
                 continue
-            lockstep.wait_any(subs, self.context, min(FAST_SPIN_PERIOD, max(next_spin - now, 1e-4)))
+            requested = lockstep.wait_any(subs, self.context, min(FAST_SPIN_PERIOD, max(self._next_spin - now, 1e-4)),
+                                          services)
 
     def _run_fast(self, executor: Executor, stop: StopFlag) -> None:
         self._next_spin = 0.0

@@ -472,21 +472,26 @@ def take_and_dispatch(sub: Any, limit: int = 1000) -> int:
             return n
 
 
-def wait_any(subs: Iterable[Any], context: Any, timeout: float) -> None:
-    """Block until one of ``subs`` has a message or ``timeout`` s passed (a wait set of these
-    subscriptions only: much cheaper than an executor pass)."""
+def wait_any(subs: Iterable[Any], context: Any, timeout: float, services: Iterable[Any] = ()) -> bool:
+    """Block until one of ``subs`` has a message, one of ``services`` a request, or ``timeout`` s
+    passed (a wait set of these entities only: much cheaper than an executor pass). Returns
+    whether a service has a request (to be served by an executor pass)."""
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
     subs = list(subs)
+    services = list(services)
     with ExitStack() as stack:
-        for s in subs:
+        for s in (*subs, *services):
             stack.enter_context(s.handle)
         stack.enter_context(context.handle)
-        ws = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, context.handle)
+        ws = _rclpy.WaitSet(len(subs), 0, 0, 0, len(services), 0, context.handle)
         ws.clear_entities()
         for s in subs:
             ws.add_subscription(s.handle)
+        for s in services:
+            ws.add_service(s.handle)
         ws.wait(int(timeout * 1e9))
+        return bool(services) and bool(ws.get_ready_entities("service"))
 
 
 class AckHub:
