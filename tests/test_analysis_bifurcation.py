@@ -3,6 +3,8 @@ solutions at u = 20 m/s, clustering/classification/hysteresis logic, the full ve
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -16,6 +18,7 @@ from shimmy_ros.analysis.bifurcation import (
     sws_bifurcation,
     vehicle_bifurcation,
 )
+from shimmy_ros.analysis.errors import AnalysisError
 from shimmy_ros.analysis.tables import Table
 from shimmy_ros.core.integrate import integrate_sws
 from shimmy_ros.core.model import sws_initial, sws_params
@@ -149,3 +152,31 @@ def test_diagram_on_dask_equals_serial(tmp_path) -> None:  # type: ignore[no-unt
     res = sws_bifurcation(cfg, engine=again, **kw)
     assert again.stats == {"computed": 0, "cached": 7}
     assert np.array_equal(res.runs["amplitude"], ref.runs["amplitude"])
+
+
+def test_vehicle_diagram_on_dask_equals_serial(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """`shimmy bifurcation --vehicle` on the tile engine (one tile per speed: IC set × variants): a
+    2-worker LocalCluster gives the numbers of the in-process loop, rows in its order; a resumed run
+    recomputes no tile; the half-step check compares every run with itself at dt/2."""
+    from shimmy_ros.analysis.sweep import SweepEngine
+
+    cfg = default_config()
+    kw: dict[str, Any] = {"speeds": (14.0, 22.0), "theta0s": (1e-3, 0.02),
+                          "rule": SteadyStateRule(t_end=3.0, window=1.0), "progress": False}
+    ref = vehicle_bifurcation(cfg, **kw)
+    eng = SweepEngine(workers=2, progress=False, cache_dir=tmp_path)
+    dask = vehicle_bifurcation(cfg, engine=eng, step_check=True, **kw)
+    assert eng.stats == {"computed": 2 + 2, "cached": 0}  # two speeds, at dt and at dt/2
+    assert len(dask.runs) == len(ref.runs) == 2 * 2 * 2
+    assert list(dask.runs["variant"][:4]) == ["no_nes"] * 4 and list(dask.runs["speed"][:4]) == [14, 14, 22, 22]
+    for k in ref.runs.keys():
+        assert np.array_equal(dask.runs[k], ref.runs[k]), k
+    sc = dask.settings["step_check"]
+    assert sc["dt_half"] == 0.5 * sc["dt"] == 0.5 * cfg.simulation.dt and sc["n_runs"] == 8
+    assert 0.0 < sc["amp_theta_FL"]["max_abs"] < 0.01  # a different step, not a different diagram
+    again = SweepEngine(serial=True, progress=False, cache_dir=tmp_path, resume=True)
+    res = vehicle_bifurcation(cfg, engine=again, **kw)
+    assert again.stats == {"computed": 0, "cached": 2}
+    assert np.array_equal(res.runs["amp_theta_FL"], ref.runs["amp_theta_FL"])
+    with pytest.raises(AnalysisError, match="speeds \\(0\\)"):
+        vehicle_bifurcation(cfg, (), (0.01,), progress=False)

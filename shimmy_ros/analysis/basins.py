@@ -11,7 +11,9 @@ Each initial condition runs ``rule.t_end`` and is classified with the high-attra
 otherwise low. The **2-D A_BOA** is the fraction of the section's box that reaches the low response
 (it depends on the box, which is stated with it). The 1-D bisection boundary ±A_BOA of the same
 design (S-1..S-3 on the line θ'0 = 0, e_y0 = 0) is drawn on top. The section is recomputed on a
-sub-grid at half the step and the share of cells that change class is reported.
+sub-grid at half the step and the share of cells that change class is reported. On a box symmetric
+about 0 only the half θ0 ≤ 0 is integrated: the model is odd, so the other half is its exact mirror
+image (:func:`basin_section`).
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from shimmy_ros.core.model import sws_initial, sws_params
 from shimmy_ros.core.params import Config
 
 SECTIONS = {"theta_rate": ("θ0 [rad]", "θ'0 [rad/s]"), "theta_stroke": ("θ0 [rad]", "e_y0 [m]")}
-DEFAULT_BOX = {"theta_rate": ((-0.012, 0.012), (-0.5, 0.5)), "theta_stroke": ((-0.012, 0.012), (-0.01, 0.01))}
+DEFAULT_BOX = {"theta_rate": ((-0.012, 0.012), (-0.25, 0.25)), "theta_stroke": ((-0.012, 0.012), (-0.01, 0.01))}
 BASIN_RULE = TargetRule(t_end=15.0, window=5.0)
 """Shorter runs than the maps: only low/high is decided (checked against 30 s in the docs)."""
 
@@ -82,6 +84,8 @@ class BasinSection:
     seconds: float = 0.0
     engine: str = ""
     step_check: dict[str, Any] = field(default_factory=dict)
+    mirrored: bool = False  # rows θ0 > 0 are the mirror images of θ0 < 0 (see basin_section)
+    seconds_total: float = 0.0  # wall time of the whole section: 1-D boundary, tiles, half-step check
 
     @property
     def low_fraction(self) -> float:
@@ -95,7 +99,7 @@ class BasinSection:
                 "shape": list(self.high.shape), "low_fraction": self.low_fraction, "A_s": self.A_s,
                 "A_BOA_1d": self.A_BOA_1d, "threshold": self.threshold, "dt": self.rule.dt,
                 "rule": self.rule.to_dict(), "seconds": self.seconds, "engine": self.engine,
-                "step_check": self.step_check}
+                "seconds_total": self.seconds_total, "mirrored": self.mirrored, "step_check": self.step_check}
 
     def to_csv(self, path: str | Path) -> Path:
         p = Path(path)
@@ -108,22 +112,40 @@ class BasinSection:
         return p
 
 
+def _axis(lo: float, hi: float, n: int) -> np.ndarray:
+    """``n`` points from ``lo`` to ``hi``; on a box symmetric about 0 exactly antisymmetric
+    (``a[n-1-i] == -a[i]`` bit for bit), so that mirrored initial conditions are exact negatives."""
+    a = np.linspace(lo, hi, n)
+    return 0.5 * (a - a[::-1]) if lo == -hi else a
+
+
 def basin_section(cfg: Config, section: str = "theta_rate", speed: float = 20.0, n: int = 200,
                   box: tuple[tuple[float, float], tuple[float, float]] | None = None,
                   rule: TargetRule | None = None, engine: SweepEngine | None = None, rows_per_tile: int = 4,
-                  check_every: int = 0, boundary_rule: TargetRule | None = None) -> BasinSection:
+                  check_every: int = 0, boundary_rule: TargetRule | None = None,
+                  symmetric: bool = True) -> BasinSection:
     """The ``n × n`` section ``section`` at ``speed`` for the configuration's NES; ``check_every`` > 0
     recomputes every ``check_every``-th cell (both directions) at half the step. The 1-D boundary
-    (A_s, A_BOA) uses ``boundary_rule`` (default: the maps' rule at the section's step)."""
+    (A_s, A_BOA) uses ``boundary_rule`` (default: the maps' rule at the section's step).
+
+    ``symmetric`` (default) and a box symmetric about 0 on both axes: only the rows θ0 ≤ 0 are
+    integrated and the others are their mirror images, ``high[i, j] = high[n-1-i, n-1-j]``. This is
+    exact, not an approximation: the SWS with NES (Eq. 1, 6, 17, 18) is odd, f(−x) = −f(x) (Fmf of
+    Eq. 7 and the NES force are odd; IEEE arithmetic negates exactly), and the grid is exactly
+    antisymmetric (:func:`_axis`), so the run from −x0 is −x(t) bit for bit (a test compares it with
+    the full computation). It halves the cost; ``symmetric=False`` integrates every cell."""
     if section not in SECTIONS:
         raise AnalysisError(f"section {section!r} is not one of {tuple(SECTIONS)}")
     if n < 2:
         raise SweepError(f"n = {n} is out of range: allowed >= 2 (an n × n grid of initial conditions)")
+    if check_every < 0:
+        raise SweepError(f"check_every = {check_every} is out of range: allowed >= 0 (0: no half-step check)")
     rule = rule or BASIN_RULE
     (x0, x1), (y0, y1) = box or DEFAULT_BOX[section]
     if not (x0 < x1 and y0 < y1):
         raise AnalysisError(f"box {((x0, x1), (y0, y1))}: need LO < HI on both axes")
     engine = engine or SweepEngine(serial=True, progress=False)
+    t_start = time.perf_counter()
     m_s = cfg.nes.m_s
     w2, zs = cfg.nes.K_NES / m_s, cfg.nes.C_NES / m_s
     tr = compute_targets(cfg, [w2], [zs], speed, boundary_rule or TargetRule(dt=rule.dt),
@@ -131,30 +153,43 @@ def basin_section(cfg: Config, section: str = "theta_rate", speed: float = 20.0,
     A_s = float(tr.values["A_s"][0])
     low = bool(tr.flags["low_exists"][0])
     thr = max(rule.a_floor, rule.gap * A_s) if low else rule.a_floor
-    x = np.linspace(x0, x1, n)
-    y = np.linspace(y0, y1, n)
+    x = _axis(x0, x1, n)
+    y = _axis(y0, y1, n)
+    mirror = bool(symmetric and x0 == -x1 and y0 == -y1)
+    n_rows = (n + 1) // 2 if mirror else n  # rows integrated (the middle row of an odd n included)
     X, Y = np.meshgrid(x, y, indexing="ij")
     tiles = []
-    for s in range(0, n, rows_per_tile):
+    for s in range(0, n_rows, rows_per_tile):
+        e = min(s + rows_per_tile, n_rows)
         tiles.append({"cfg": cfg, "speed": float(speed), "section": section,
-                      "x": X[s:s + rows_per_tile].ravel().tolist(), "y": Y[s:s + rows_per_tile].ravel().tolist(),
+                      "x": X[s:e].ravel().tolist(), "y": Y[s:e].ravel().tolist(),
                       "rule": rule.to_dict(), "thr": float(thr)})
     t0 = time.perf_counter()
     res = engine.map("shimmy_ros.analysis.basins:basin_tile", tiles, desc=f"basin {section}")
-    sec = BasinSection(section, float(speed), w2, zs, x, y,
-                       np.concatenate([r["high"] for r in res]).reshape(n, n),
-                       np.concatenate([r["amplitude"] for r in res]).reshape(n, n), A_s,
-                       float(tr.values["A_BOA"][0]), float(thr), rule, time.perf_counter() - t0, engine.describe)
+    high = np.zeros((n, n), dtype=bool)
+    amp = np.zeros((n, n))
+    high[:n_rows] = np.concatenate([r["high"] for r in res]).reshape(n_rows, n)
+    amp[:n_rows] = np.concatenate([r["amplitude"] for r in res]).reshape(n_rows, n)
+    if mirror:
+        high[n_rows:] = high[: n - n_rows][::-1, ::-1]
+        amp[n_rows:] = amp[: n - n_rows][::-1, ::-1]
+    sec = BasinSection(section, float(speed), w2, zs, x, y, high, amp, A_s, float(tr.values["A_BOA"][0]),
+                       float(thr), rule, time.perf_counter() - t0, engine.describe)
+    sec.mirrored = mirror
     if check_every > 0:
-        ii = np.arange(0, n, check_every)
-        I, J = np.meshgrid(ii, ii, indexing="ij")
+        ii = np.arange(0, n_rows, check_every)
+        jj = np.arange(0, n, check_every)
+        I, J = np.meshgrid(ii, jj, indexing="ij")
         half = rule.half_step()
+        t1 = time.perf_counter()
         r = basin_tile(cfg, speed, section, X[I, J].ravel().tolist(), Y[I, J].ravel().tolist(), half.to_dict(), thr)
         ref = sec.high[I, J].ravel()
         changed = int(np.sum(r["high"] != ref))
-        sec.step_check = {"dt": rule.dt, "dt_half": half.dt, "n_points": int(ref.size), "changed": changed,
-                          "changed_fraction": changed / ref.size,
-                          "low_fraction_full": float(np.mean(~ref)), "low_fraction_half": float(np.mean(~r["high"]))}
+        sec.step_check = {"dt": rule.dt, "dt_half": half.dt, "every": int(check_every), "n_points": int(ref.size),
+                          "changed": changed, "changed_fraction": changed / ref.size,
+                          "low_fraction_full": float(np.mean(~ref)), "low_fraction_half": float(np.mean(~r["high"])),
+                          "seconds": time.perf_counter() - t1}
+    sec.seconds_total = time.perf_counter() - t_start
     return sec
 
 
@@ -198,12 +233,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="section(s) (repeatable; default both)")
     p.add_argument("--n", type=int, default=200, help="grid points per axis (default 200: 200 × 200)")
     p.add_argument("--theta-box", default=None, help="θ0 range LO:HI [rad] (default -0.012:0.012)")
-    p.add_argument("--rate-box", default=None, help="θ'0 range LO:HI [rad/s] (default -0.5:0.5)")
+    p.add_argument("--rate-box", default=None, help="θ'0 range LO:HI [rad/s] (default -0.25:0.25)")
     p.add_argument("--stroke-box", default=None, help="e_y0 range LO:HI [m] (default -0.01:0.01)")
     p.add_argument("--dt", type=float, default=BASIN_RULE.dt, help="integrator step [s] (default 5e-4)")
     p.add_argument("--t-end", type=float, default=BASIN_RULE.t_end, help="simulated time per run [s] (default 15)")
     p.add_argument("--window", type=float, default=BASIN_RULE.window, help="final window [s] (default 5)")
     p.add_argument("--check-every", type=int, default=5, help="half-step check on every k-th cell (0: off)")
+    p.add_argument("--no-symmetry", action="store_true",
+                   help="integrate every cell (default on a box symmetric about 0: the rows θ0 > 0 are the exact "
+                        "mirror images of θ0 < 0, half the cost)")
     add_engine_arguments(p)
 
 
@@ -240,7 +278,8 @@ def main(a: argparse.Namespace) -> int:
             dflt = DEFAULT_BOX[s]
             other = _pair(a.rate_box if s == "theta_rate" else a.stroke_box, "--rate-box/--stroke-box")
             box = (th or dflt[0], other or dflt[1])
-            sec = basin_section(cfg, s, u, a.n, box, rule, engine, check_every=a.check_every)
+            sec = basin_section(cfg, s, u, a.n, box, rule, engine, check_every=a.check_every,
+                                symmetric=not a.no_symmetry)
             stem = f"basin_{s}_u{u:g}"
             files += [write_json(out / f"{stem}.json", sec.to_dict()), sec.to_csv(out / f"{stem}.csv"),
                       plot_section(sec, out / f"{stem}.png")]
@@ -249,7 +288,8 @@ def main(a: argparse.Namespace) -> int:
             d.pop("y")
             results.append(d)
             sc = sec.step_check
-            lines.append(f"{s} at u = {u:g} m/s ({a.n} × {a.n}, dt = {rule.dt * 1e3:g} ms, {sec.seconds:.0f} s): "
+            lines.append(f"{s} at u = {u:g} m/s ({a.n} × {a.n}{', mirrored half' if sec.mirrored else ''}, dt = "
+                         f"{rule.dt * 1e3:g} ms, {sec.seconds_total:.0f} s): "
                          f"low response from {100 * sec.low_fraction:.1f} % of the box (2-D A_BOA); 1-D A_BOA = "
                          f"{sec.A_BOA_1d:.4g} rad" + (f"; half step: {sc['changed']}/{sc['n_points']} cells change"
                                                      if sc else ""))

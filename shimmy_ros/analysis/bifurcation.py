@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -84,7 +84,7 @@ from shimmy_ros.core.vehicle import initial_state, state_views
 __all__ = ["KINDS", "STEADY_KINDS", "VARIANTS", "Branch", "BifurcationDiagram", "ChainSpec", "FloatSeq",
            "RunStats", "SteadyStateRule", "VehicleBifurcation", "basin_boundary", "classify",
            "cluster_amplitudes", "direct_runs", "hysteresis_intervals", "link_branches", "sws_bifurcation",
-           "vehicle_bifurcation", "vehicle_signals"]
+           "vehicle_bifurcation", "vehicle_signals", "vehicle_step_check", "vehicle_tile"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -526,48 +526,138 @@ class VehicleBifurcation:
         return write_json(path, self.to_dict())
 
 
+def _vehicle_run(cfg: Config, variant: str, speed: float, theta0: float, wheel: int, rule: SteadyStateRule,
+                 record_dt: float) -> dict[str, Any]:
+    """One fresh full-vehicle run of :func:`vehicle_bifurcation`: its row (Eq. 24 amplitudes)."""
+    dt = rule.step(cfg)
+    init = [0.0, 0.0, 0.0, 0.0]
+    init[wheel] = theta0
+    x0 = initial_state(cfg, init)
+    p = fvm_params(cfg, speed, (variant == "nes",) * 4)
+    t, h, st = integrate_fvm(x0, p, dt, rule.t_end, record_dt, cfg.simulation.divergence_limit)
+    sig = vehicle_signals(h, cfg.nes.l)
+    row: dict[str, Any] = {"variant": variant, "speed": speed, "theta0": theta0, "wheel": WHEELS[wheel],
+                           "status": st}
+    t0 = rule.t_end - rule.window
+    tm = rule.t_end - 0.5 * rule.window
+    w1 = (t >= t0) & (t < tm)
+    w2 = t >= tm
+    conv_all = st == OK
+    for name in VEHICLE_SIGNALS:
+        x = sig[name]
+        a1, a2 = peak_amplitude(x[w1]), peak_amplitude(x[w2])
+        row[f"amp_{name}"] = peak_amplitude(x[w1 | w2])
+        if name.startswith("theta_"):
+            kind, _, conv = classify([a1, a2], float(np.max(np.abs(x[w1 | w2]))) if np.any(w1 | w2) else 0.0,
+                                     st, rule)
+            row[f"kind_{name}"] = kind
+            conv_all = conv_all and conv
+    xw = sig[f"theta_{WHEELS[wheel]}"][w1 | w2]
+    row["frequency"] = dominant_frequency(xw, record_dt) if xw.size > 8 else 0.0
+    row["converged"] = bool(conv_all)
+    row["t_sim"] = float(t[-1]) if t.size else 0.0
+    return row
+
+
+def vehicle_tile(cfg: Config, speed: float, theta0s: list[float], variants: list[str], wheel: int,
+                 rule: SteadyStateRule, record_dt: float) -> list[dict[str, Any]]:
+    """The full-vehicle runs of :func:`vehicle_bifurcation` at one speed (a tile of the sweep engine:
+    one speed × the initial-condition set, every variant), rows in (variant, θ0) order."""
+    return [_vehicle_run(cfg, v, float(speed), float(th), wheel, rule, record_dt) for v in variants
+            for th in theta0s]
+
+
+def _vehicle_rows(cfg: Config, speeds: FloatSeq, theta0s: FloatSeq, wheel: int,
+                  variants: Sequence[str], rule: SteadyStateRule, record_dt: float, engine: Any,
+                  progress: bool, desc: str) -> list[dict[str, Any]]:
+    """Every (variant, speed, θ0) row in that order: in this process (``engine`` None) or as one tile
+    per speed on the sweep engine (same numbers: each run is independent of the others)."""
+    us = [float(u) for u in speeds]
+    ths = [float(t) for t in theta0s]
+    if engine is None:
+        combos = [(v, u, th) for v in variants for u in us for th in ths]
+        bar = progress_bar(len(combos), desc, progress)
+        rows = []
+        for v, u, th in combos:
+            rows.append(_vehicle_run(cfg, v, u, th, wheel, rule, record_dt))
+            bar.update(1)
+        bar.close()
+        return rows
+    tiles = [{"cfg": cfg, "speed": u, "theta0s": ths, "variants": list(variants), "wheel": int(wheel),
+              "rule": rule, "record_dt": float(record_dt)} for u in us]
+    res = engine.map("shimmy_ros.analysis.bifurcation:vehicle_tile", tiles, desc=desc)
+    n_th = len(ths)
+    return [res[k][vi * n_th + j] for vi in range(len(variants)) for k in range(len(us)) for j in range(n_th)]
+
+
+STEP_CHECK_SIGNALS = ("amp_theta_FL", "amp_theta_RL", "amp_v_y", "amp_yaw_rate", "amp_stroke_FL")
+
+
+def vehicle_step_check(runs: Table, half: list[dict[str, Any]], dt: float, rel_floor: float = 1e-3,
+                       attractor_rtol: float = 0.1) -> dict[str, Any]:
+    """Differences between the diagram's runs and the same runs at half the step.
+
+    Per amplitude column of :data:`STEP_CHECK_SIGNALS`: the largest absolute difference, and the
+    largest relative one over the runs where both steps oscillate (kicked wheel periodic or
+    modulated) and the amplitude is at least ``rel_floor`` × the column's largest (a locked NES's
+    stroke of 1e-12 m is no reference). ``changed``: the runs whose kicked-wheel kind or convergence
+    changes, or whose kicked-wheel amplitude differs by more than ``attractor_rtol`` (another
+    attractor), with both values. ``half``: the half-step amplitudes of every run."""
+    out: dict[str, Any] = {"dt": dt, "dt_half": 0.5 * dt, "n_runs": len(half)}
+    wheel = str(runs["wheel"][0]) if len(runs) else "FL"
+    kind, key = f"kind_theta_{wheel}", f"amp_theta_{wheel}"
+    osc_kinds = ("periodic", "modulated")
+    osc = np.array([runs[kind][i] in osc_kinds and h[kind] in osc_kinds for i, h in enumerate(half)], dtype=bool)
+    changed = []
+    for i, h in enumerate(half):
+        a, b = float(runs[key][i]), float(h[key])
+        if (h[kind] != runs[kind][i] or bool(h["converged"]) != bool(runs["converged"][i])
+                or abs(a - b) > attractor_rtol * max(abs(a), abs(b))):
+            changed.append({"variant": str(runs["variant"][i]), "speed": float(runs["speed"][i]),
+                            "theta0": float(runs["theta0"][i]), "kind": str(runs[kind][i]), "kind_half": h[kind],
+                            "converged": bool(runs["converged"][i]), "converged_half": bool(h["converged"]),
+                            key: a, f"{key}_half": b})
+    out["changed"] = changed
+    vals: dict[str, list[Any]] = {col: [float(h[col]) for h in half] for col in STEP_CHECK_SIGNALS}
+    vals[kind] = [str(h[kind]) for h in half]
+    vals["converged"] = [bool(h["converged"]) for h in half]
+    out["half"] = vals
+    for col in STEP_CHECK_SIGNALS:
+        full_v = np.asarray(runs[col], dtype=float)
+        half_v = np.array([h[col] for h in half], dtype=float)
+        d = np.abs(full_v - half_v)
+        big = np.maximum(np.abs(full_v), np.abs(half_v))
+        use = osc & (big >= rel_floor * float(np.max(big))) if big.size else osc
+        rel = np.where(use, d / np.maximum(big, 1e-300), 0.0)
+        out[col] = {"max_abs": float(np.max(d)) if d.size else 0.0,
+                    "max_rel_oscillating": float(np.max(rel)) if rel.size else 0.0}
+    return out
+
+
 def vehicle_bifurcation(cfg: Config, speeds: FloatSeq = DEFAULT_VEHICLE_SPEEDS,
                         theta0s: FloatSeq = (1e-3, 0.02), wheel: int = 0,
                         variants: Sequence[str] = VARIANTS, rule: SteadyStateRule | None = None,
-                        record_dt: float = 1e-3, cluster_gap: float = 2.0, progress: bool = True) -> VehicleBifurcation:
+                        record_dt: float = 1e-3, cluster_gap: float = 2.0, progress: bool = True,
+                        engine: Any = None, step_check: bool = False) -> VehicleBifurcation:
     """Full vehicle (Eq. 26-29 with four SWS+NES) at each speed, one fresh run per (variant, θ0):
     θ(0) = θ0 on ``wheel`` (0 = FL), all NES on (``"nes"``) or all locked (``"no_nes"``). The transient
-    rule is the SWS one (``t_end``, ``window`` halves, ``rtol``; no extension)."""
+    rule is the SWS one (``t_end``, ``window`` halves, ``rtol``; no extension).
+
+    ``engine`` (a :class:`shimmy_ros.analysis.sweep.SweepEngine`): the runs go to the tile engine, one
+    tile per speed (:func:`vehicle_tile`: the IC set × variants; Dask or serial, cached per tile),
+    rows in the in-process order, identical numbers. ``step_check``: every run again at half the
+    step (on the same engine), differences in ``settings["step_check"]`` (:func:`vehicle_step_check`)."""
     rule = rule or SteadyStateRule()
+    for v in variants:
+        if v not in VARIANTS:
+            raise AnalysisError(f"variant {v!r} is not allowed: one of {VARIANTS}")
+    if len(speeds) == 0 or len(theta0s) == 0:
+        raise AnalysisError(f"full vehicle: speeds ({len(speeds)}) and theta0s ({len(theta0s)}) must not be empty")
+    if not 0 <= wheel < len(WHEELS):
+        raise AnalysisError(f"wheel = {wheel} is out of range: allowed 0..{len(WHEELS) - 1} ({', '.join(WHEELS)})")
     dt = rule.step(cfg)
-    l = cfg.nes.l
-    rows: list[dict[str, Any]] = []
-    combos = [(v, float(u), float(th)) for v in variants for u in speeds for th in theta0s]
-    bar = progress_bar(len(combos), "FVM bifurcation", progress)
-    for v, u, th in combos:
-        init = [0.0, 0.0, 0.0, 0.0]
-        init[wheel] = th
-        x0 = initial_state(cfg, init)
-        p = fvm_params(cfg, u, (v == "nes",) * 4)
-        t, h, st = integrate_fvm(x0, p, dt, rule.t_end, record_dt, cfg.simulation.divergence_limit)
-        sig = vehicle_signals(h, l)
-        row: dict[str, Any] = {"variant": v, "speed": u, "theta0": th, "wheel": WHEELS[wheel], "status": st}
-        t0 = rule.t_end - rule.window
-        tm = rule.t_end - 0.5 * rule.window
-        w1 = (t >= t0) & (t < tm)
-        w2 = t >= tm
-        conv_all = st == OK
-        for name in VEHICLE_SIGNALS:
-            x = sig[name]
-            a1, a2 = peak_amplitude(x[w1]), peak_amplitude(x[w2])
-            row[f"amp_{name}"] = peak_amplitude(x[w1 | w2])
-            if name.startswith("theta_"):
-                kind, _, conv = classify([a1, a2], float(np.max(np.abs(x[w1 | w2]))) if np.any(w1 | w2) else 0.0,
-                                         st, rule)
-                row[f"kind_{name}"] = kind
-                conv_all = conv_all and conv
-        xw = sig[f"theta_{WHEELS[wheel]}"][w1 | w2]
-        row["frequency"] = dominant_frequency(xw, record_dt) if xw.size > 8 else 0.0
-        row["converged"] = bool(conv_all)
-        row["t_sim"] = float(t[-1]) if t.size else 0.0
-        rows.append(row)
-        bar.update(1)
-    bar.close()
+    rows = _vehicle_rows(cfg, speeds, theta0s, wheel, variants, rule, record_dt, engine, progress,
+                         "FVM bifurcation")
     units = {"speed": "m/s", "theta0": "rad", "frequency": "Hz", "t_sim": "s",
              **{f"amp_{k}": u for k, u in VEHICLE_UNITS.items()}}
     runs = Table.from_rows(rows, units)
@@ -585,7 +675,11 @@ def vehicle_bifurcation(cfg: Config, speeds: FloatSeq = DEFAULT_VEHICLE_SPEEDS,
         model = "fvm" if v == "nes" else "fvm_no_nes"
         hopf[v] = [{"speed": hp.speed, "frequency": hp.frequency, "direction": hp.direction}
                    for hp in hopf_points(cfg, model, 0.5, 80.0, 200)]
-    settings = {"speeds": list(speeds), "theta0s": list(theta0s), "wheel": WHEELS[wheel],
-                "variants": list(variants), "rule": rule.to_dict(), "dt": dt, "record_dt": record_dt,
-                "config_source": cfg.source}
+    settings: dict[str, Any] = {"speeds": list(speeds), "theta0s": list(theta0s), "wheel": WHEELS[wheel],
+                                "variants": list(variants), "rule": rule.to_dict(), "dt": dt,
+                                "record_dt": record_dt, "config_source": cfg.source}
+    if step_check:
+        half = _vehicle_rows(cfg, speeds, theta0s, wheel, variants, replace(rule, dt=0.5 * dt), record_dt,
+                             engine, progress, "FVM bifurcation, half step")
+        settings["step_check"] = vehicle_step_check(runs, half, dt)
     return VehicleBifurcation(runs, settings, hopf)

@@ -58,6 +58,9 @@ def _bifurcation_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", action="store_true", help="also the full vehicle (fewer speeds: --vehicle-speeds)")
     p.add_argument("--vehicle-speeds", default="10:34:2", help="full-vehicle speeds [m/s]")
     p.add_argument("--no-sws", action="store_true", help="skip the single wheel")
+    p.add_argument("--vehicle-theta0", default="1e-3,0.02", help="full-vehicle initial angles on FL [rad] (a,b,c)")
+    p.add_argument("--no-step-check", action="store_true",
+                   help="skip the full vehicle's half-step check (every run again at dt/2)")
     from shimmy_ros.analysis.nes_optimise import add_engine_arguments
 
     add_engine_arguments(p)  # --serial / --workers / --scheduler / --resume / --cache (Dask sweep engine)
@@ -74,10 +77,10 @@ def _bifurcation(a: argparse.Namespace) -> int:
                            t_extend=max(40.0, a.window))
     summary: dict[str, Any] = {"out": str(out), "files": []}
     lines = []
-    if not a.no_sws:
-        from shimmy_ros.analysis.nes_optimise import engine_from_args
+    from shimmy_ros.analysis.nes_optimise import engine_from_args
 
-        eng = engine_from_args(a, out)
+    eng = engine_from_args(a, out)
+    if not a.no_sws:
         d = sws_bifurcation(cfg, _range(a.speeds), _logrange(a.theta0), _range(a.strokes), rule=rule,
                             basin_iterations=a.basin, progress=show_progress(a), engine=eng)
         summary["engine"] = {"describe": eng.describe, **eng.stats}
@@ -100,11 +103,23 @@ def _bifurcation(a: argparse.Namespace) -> int:
             lines.append(f"  hysteresis {h['variant']} (chains from θ0 = {h['theta0']:g}): "
                          f"{h['u_start']:g}–{h['u_end']:g} m/s")
     if a.vehicle:
-        vb = vehicle_bifurcation(cfg, _range(a.vehicle_speeds), rule=rule, progress=show_progress(a))
+        before = dict(eng.stats)
+        vb = vehicle_bifurcation(cfg, _range(a.vehicle_speeds), _range(a.vehicle_theta0), rule=rule,
+                                 progress=show_progress(a), engine=eng, step_check=not a.no_step_check)
         files = [vb.to_csv(out / "bifurcation_fvm.csv"), vb.to_json(out / "bifurcation_fvm.json"),
                  plots.plot_vehicle_bifurcation(vb, out / "bifurcation_fvm.png")]
         summary["files"] += [str(f) for f in files]
-        lines.append(f"full vehicle: {len(vb.runs)} runs")
+        summary["engine"] = {"describe": eng.describe, **eng.stats}
+        summary["vehicle_step_check"] = vb.settings.get("step_check")
+        lines.append(f"full vehicle: {len(vb.runs)} runs, dt = {vb.settings['dt'] * 1e3:g} ms ({eng.describe}; "
+                     f"tiles computed {eng.stats['computed'] - before['computed']}, "
+                     f"from the cache {eng.stats['cached'] - before['cached']})")
+        sc = vb.settings.get("step_check")
+        if sc:
+            th = sc["amp_theta_FL"]
+            lines.append(f"  half step ({sc['dt_half'] * 1e3:g} ms): A_θ,FL differs by at most {th['max_abs']:.3g} rad "
+                         f"({100 * th['max_rel_oscillating']:.2g} % of oscillating runs); {len(sc['changed'])} of "
+                         f"{sc['n_runs']} runs change kind, convergence or attractor (JSON: step_check)")
     lines.append(f"written to {out}/: " + ", ".join(Path(f).name for f in summary["files"]))
     emit(a, summary, "\n".join(lines))
     return 0

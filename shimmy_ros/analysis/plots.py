@@ -411,6 +411,14 @@ def plot_vehicle_bifurcation(vb: VehicleBifurcation, path: str | Path) -> Path:
             uniq.setdefault(ll, hh)
     fig.legend(uniq.values(), uniq.keys(), fontsize=8, ncol=4, loc="upper center", bbox_to_anchor=(0.5, 0.0),
                frameon=False)
+    st = vb.settings
+    title = f"full vehicle, RK4 dt = {float(st.get('dt', 0.0)) * 1e3:g} ms, runs of {st['rule']['t_end']:g} s"
+    sc = st.get("step_check")
+    if sc:
+        th = sc["amp_theta_FL"]
+        title += (f"; half step {sc['dt_half'] * 1e3:g} ms: A_θ,FL within {th['max_abs']:.2g} rad, "
+                  f"{len(sc['changed'])}/{sc['n_runs']} runs change kind/attractor")
+    fig.suptitle(title, fontsize=9)
     return _save(fig, path)
 
 
