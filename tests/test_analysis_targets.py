@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -167,13 +168,25 @@ def test_cli_bad_grid_exits_2(capsys, tmp_path) -> None:  # type: ignore[no-unty
 # -- basins ---------------------------------------------------------------------------------------------
 def test_basin_section_is_point_symmetric_and_has_both_attractors() -> None:
     # the SWS with NES is odd (Fmf and F_NES odd): x0 -> -x0 gives -x(t), the same class
-    sec = basin_section(CFG, "theta_rate", 20.0, n=5, box=((-0.03, 0.03), (-0.6, 0.6)),
-                        rule=TargetRule(t_end=6.0, window=2.0), rows_per_tile=5, boundary_rule=RULE)
+    kw: dict[str, Any] = {"box": ((-0.03, 0.03), (-0.6, 0.6)), "rule": TargetRule(t_end=6.0, window=2.0),
+                          "rows_per_tile": 2, "boundary_rule": RULE}
+    sec = basin_section(CFG, "theta_rate", 20.0, n=5, symmetric=False, check_every=2, **kw)
     h = sec.high
+    assert not sec.mirrored and sec.step_check["n_points"] == 9
     np.testing.assert_array_equal(h, h[::-1, ::-1])
+    np.testing.assert_array_equal(sec.amplitude, sec.amplitude[::-1, ::-1])  # bit for bit, not just the class
     assert 0.0 < sec.low_fraction < 1.0
     assert not h[2, 2]  # θ0 = θ'0 = 0 is the low response (at rest)
     assert math.isfinite(sec.A_BOA_1d) and sec.A_BOA_1d > sec.A_s
+    # the default integrates the half θ0 <= 0 (3 of 5 rows) and mirrors it: the same section
+    half = basin_section(CFG, "theta_rate", 20.0, n=5, check_every=2, **kw)
+    assert half.mirrored and half.step_check["n_points"] == 2 * 3
+    np.testing.assert_array_equal(half.high, sec.high)
+    np.testing.assert_array_equal(half.amplitude, sec.amplitude)
+    assert half.step_check["changed"] == 0 == sec.step_check["changed"]
+    # an asymmetric box integrates every cell
+    assert not basin_section(CFG, "theta_rate", 20.0, n=2, box=((-0.03, 0.02), (-0.6, 0.6)),
+                             rule=TargetRule(t_end=2.0, window=1.0), boundary_rule=TINY).mirrored
 
 
 def test_nes_study_grid_on_the_engine_equals_the_plain_grid() -> None:
