@@ -180,3 +180,32 @@ def test_vehicle_diagram_on_dask_equals_serial(tmp_path) -> None:  # type: ignor
     assert np.array_equal(res.runs["amp_theta_FL"], ref.runs["amp_theta_FL"])
     with pytest.raises(AnalysisError, match="speeds \\(0\\)"):
         vehicle_bifurcation(cfg, (), (0.01,), progress=False)
+
+
+def test_vehicle_step_check_flags_another_attractor() -> None:
+    """Run 0 agrees at both steps; run 1 has the same wheel amplitude but another NES stroke (the
+    coexisting-state switch seen at 14 m/s); run 2 loses convergence. A locked NES's 1e-13 m
+    stroke noise is no reference for a relative difference."""
+    from shimmy_ros.analysis.bifurcation import STEP_CHECK_SIGNALS, vehicle_step_check
+
+    cols: dict[str, Any] = {"variant": np.array(["nes", "nes", "no_nes"]), "speed": np.array([14.0, 14.0, 20.0]),
+                            "theta0": np.array([0.001, 0.02, 0.02]), "wheel": np.array(["FL"] * 3),
+                            "kind_theta_FL": np.array(["periodic"] * 3), "converged": np.array([True, True, True])}
+    base = {"amp_theta_FL": 0.0764, "amp_theta_RL": 0.0093, "amp_v_y": 0.053, "amp_yaw_rate": 0.04,
+            "amp_stroke_FL": 0.0049}
+    for c in STEP_CHECK_SIGNALS:
+        cols[c] = np.array([base[c], base[c], 0.0 if c == "amp_stroke_FL" else base[c]])
+    cols["amp_stroke_FL"][2] = 1e-13
+    runs = Table(cols, {})
+    half = [{c: float(cols[c][i]) for c in STEP_CHECK_SIGNALS} | {"kind_theta_FL": "periodic", "converged": True}
+            for i in range(3)]
+    half[1]["amp_theta_FL"] *= 0.997
+    half[1]["amp_stroke_FL"] = 0.0027
+    half[2]["amp_stroke_FL"] = 4e-13
+    half[2]["converged"] = False
+    sc = vehicle_step_check(runs, half, 5e-4)
+    assert [(c["theta0"], c["converged_half"]) for c in sc["changed"]] == [(0.02, True), (0.02, False)]
+    assert sc["changed"][0]["max_rel_difference"] == pytest.approx(1 - 0.0027 / 0.0049)
+    assert sc["amp_theta_FL"]["max_abs"] == pytest.approx(0.003 * 0.0764)
+    assert sc["amp_stroke_FL"]["max_rel_oscillating"] == pytest.approx(1 - 0.0027 / 0.0049)
+    assert sc["half"]["converged"] == [True, True, False] and sc["dt_half"] == 2.5e-4

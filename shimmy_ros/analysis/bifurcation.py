@@ -601,36 +601,41 @@ def vehicle_step_check(runs: Table, half: list[dict[str, Any]], dt: float, rel_f
     largest relative one over the runs where both steps oscillate (kicked wheel periodic or
     modulated) and the amplitude is at least ``rel_floor`` × the column's largest (a locked NES's
     stroke of 1e-12 m is no reference). ``changed``: the runs whose kicked-wheel kind or convergence
-    changes, or whose kicked-wheel amplitude differs by more than ``attractor_rtol`` (another
-    attractor), with both values. ``half``: the half-step amplitudes of every run."""
+    changes, or where one of those amplitudes (above the floor) differs by more than
+    ``attractor_rtol`` (another attractor, e.g. the same wheel amplitude with another NES stroke),
+    with the kicked wheel's values and the largest relative difference. ``half``: the half-step
+    amplitudes of every run."""
     out: dict[str, Any] = {"dt": dt, "dt_half": 0.5 * dt, "n_runs": len(half)}
     wheel = str(runs["wheel"][0]) if len(runs) else "FL"
     kind, key = f"kind_theta_{wheel}", f"amp_theta_{wheel}"
     osc_kinds = ("periodic", "modulated")
     osc = np.array([runs[kind][i] in osc_kinds and h[kind] in osc_kinds for i, h in enumerate(half)], dtype=bool)
-    changed = []
-    for i, h in enumerate(half):
-        a, b = float(runs[key][i]), float(h[key])
-        if (h[kind] != runs[kind][i] or bool(h["converged"]) != bool(runs["converged"][i])
-                or abs(a - b) > attractor_rtol * max(abs(a), abs(b))):
-            changed.append({"variant": str(runs["variant"][i]), "speed": float(runs["speed"][i]),
-                            "theta0": float(runs["theta0"][i]), "kind": str(runs[kind][i]), "kind_half": h[kind],
-                            "converged": bool(runs["converged"][i]), "converged_half": bool(h["converged"]),
-                            key: a, f"{key}_half": b})
-    out["changed"] = changed
-    vals: dict[str, list[Any]] = {col: [float(h[col]) for h in half] for col in STEP_CHECK_SIGNALS}
-    vals[kind] = [str(h[kind]) for h in half]
-    vals["converged"] = [bool(h["converged"]) for h in half]
-    out["half"] = vals
+    rel_cols = {}
     for col in STEP_CHECK_SIGNALS:
         full_v = np.asarray(runs[col], dtype=float)
         half_v = np.array([h[col] for h in half], dtype=float)
         d = np.abs(full_v - half_v)
         big = np.maximum(np.abs(full_v), np.abs(half_v))
-        use = osc & (big >= rel_floor * float(np.max(big))) if big.size else osc
-        rel = np.where(use, d / np.maximum(big, 1e-300), 0.0)
+        above = big >= rel_floor * float(np.max(big)) if big.size else big > 0
+        rel_cols[col] = np.where(above, d / np.maximum(big, 1e-300), 0.0)
+        rel = np.where(osc, rel_cols[col], 0.0)
         out[col] = {"max_abs": float(np.max(d)) if d.size else 0.0,
                     "max_rel_oscillating": float(np.max(rel)) if rel.size else 0.0}
+    worst = np.max(np.vstack(list(rel_cols.values())), axis=0) if half else np.zeros(0)
+    changed = []
+    for i, h in enumerate(half):
+        if (h[kind] != runs[kind][i] or bool(h["converged"]) != bool(runs["converged"][i])
+                or worst[i] > attractor_rtol):
+            changed.append({"variant": str(runs["variant"][i]), "speed": float(runs["speed"][i]),
+                            "theta0": float(runs["theta0"][i]), "kind": str(runs[kind][i]), "kind_half": h[kind],
+                            "converged": bool(runs["converged"][i]), "converged_half": bool(h["converged"]),
+                            key: float(runs[key][i]), f"{key}_half": float(h[key]),
+                            "max_rel_difference": float(worst[i])})
+    out["changed"] = changed
+    vals: dict[str, list[Any]] = {col: [float(h[col]) for h in half] for col in STEP_CHECK_SIGNALS}
+    vals[kind] = [str(h[kind]) for h in half]
+    vals["converged"] = [bool(h["converged"]) for h in half]
+    out["half"] = vals
     return out
 
 
