@@ -23,9 +23,10 @@ loop the loop ends; while finishing it is only counted (exit 0). The bag is fini
 file I/O, the counts are logged and a final summary line is printed on stdout. A chunk is written
 when it reaches ``chunk_size`` or when its first message is ``chunk_interval`` (1 s) old, so a
 SIGKILL loses at most about that much (``shimmy recover`` repairs the file). Parameters:
-:mod:`shimmy_ros.nodes.parameters` (a bad value: one line, exit 2). Single-threaded executor;
-each topic's callback also takes up to ``drain_batch`` messages already queued (see
-:class:`_TopicCallback`), which is what lets one Python thread keep up with >= 8k msg/s.
+:mod:`shimmy_ros.nodes.parameters` (a bad value: one line, exit 2). One thread: the recording
+subscriptions are served from a wait set of their own and timers, services and events by an
+executor pass every 50 ms (:class:`shimmy_ros.nodes.lockstep.FollowerLoop`); each topic's callback
+also takes up to ``drain_batch`` messages already queued (see :class:`_TopicCallback`).
 """
 
 from __future__ import annotations
