@@ -76,8 +76,8 @@ def test_steer_by_wire_serialized_states_give_the_same_commands_and_acks(ctx: An
         node = SteerByWire(context=ctx)
         sent: list[Any] = []
         acks: list[tuple[int, int, int, int, bool]] = []
-        node.pub.publish = sent.append  # type: ignore[method-assign]
-        node.step_ack.pub.publish = lambda m, acks=acks: acks.append(  # type: ignore[method-assign]
+        node.pub.publish = sent.append  # type: ignore[method-assign,assignment]
+        node.step_ack.pub.publish = lambda m, acks=acks: acks.append(  # type: ignore[method-assign,assignment]
             (m.stamp.sec, m.stamp.nanosec, m.grant.sec, m.grant.nanosec, m.commanded))
         try:
             for k in range(600):  # 3 s at 200 Hz; the simulation restarts at k = 400
@@ -110,8 +110,8 @@ def test_estimator_serialized_states_give_the_same_estimates_and_acks(ctx: Any) 
         node = ShimmyEstimatorNode(context=ctx)
         sent: list[Any] = []
         acks: list[tuple[int, int, int, int]] = []
-        node.pub.publish = sent.append  # type: ignore[method-assign]
-        node.step_ack.pub.publish = lambda m, acks=acks: acks.append(  # type: ignore[method-assign]
+        node.pub.publish = sent.append  # type: ignore[method-assign,assignment]
+        node.step_ack.pub.publish = lambda m, acks=acks: acks.append(  # type: ignore[method-assign,assignment]
             (m.stamp.sec, m.stamp.nanosec, m.grant.sec, m.grant.nanosec))
         try:
             for k in range(1000):
