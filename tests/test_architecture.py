@@ -78,3 +78,16 @@ def test_no_module_imports_another_modules_private_names() -> None:
                     if a.name.startswith("_") and not a.name.startswith("__"):
                         bad.append(f"{path.relative_to(PKG.parent)}:{node.lineno} imports {node.module}.{a.name}")
     assert not bad, "\n".join(bad)
+
+
+def test_reading_nodes_start_without_the_compiler() -> None:
+    """The recorder and the message conversion only read states: importing them must not load numba
+    (about half of a recorder's start-up CPU; the state layout's home is core/layout.py)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, shimmy_ros.nodes.recorder, shimmy_ros.nodes.convert; "
+            "print(sorted(m for m in sys.modules if m == 'numba' or m.startswith('numba.'))[:3])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "[]", f"numba loaded by the recorder's imports: {out.stdout.strip()}"

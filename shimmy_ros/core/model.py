@@ -34,6 +34,7 @@ import math
 import numpy as np
 from numba import njit
 
+from shimmy_ros.core.layout import N_FVM, N_SWS, WHEEL_OFFSET  # the state layout's home
 from shimmy_ros.core.params import Config
 
 SWS_STATES = ("steer_angle", "steer_rate", "slip_angle", "nes_y", "nes_y_rate")
@@ -41,9 +42,6 @@ BODY_STATES = ("v_y", "yaw_rate", "x", "y", "heading")
 FVM_STATES = BODY_STATES + tuple(
     f"{w}.{s}" for w in ("FL", "FR", "RL", "RR") for s in SWS_STATES
 )
-N_SWS = 5
-N_FVM = 25
-WHEEL_OFFSET = 5  # FVM index of wheel 0's theta; wheel i starts at 5 + 5 i
 
 # --- parameter vector layout ----------------------------------------------------------------
 P_JW, P_CW, P_GYRO, P_KW, P_KTY, P_D, P_MUFZ, P_B, P_C, P_E, P_SIGMA, P_A = range(12)

@@ -33,6 +33,18 @@ import numpy as np
 
 from shimmy_ros.core.errors import KickRefused
 from shimmy_ros.core.integrate import StepStatus, VehicleStepper
+from shimmy_ros.core.layout import (  # the state layout (its home), re-exported
+    HEADING,
+    NES_Y,
+    NES_Y_RATE,
+    POS_X,
+    POS_Y,
+    SLIP_ANGLE,
+    STEER_ANGLE,
+    STEER_RATE,
+    V_Y,
+    YAW_RATE,
+)
 from shimmy_ros.core.model import (
     N_FVM,
     P_DREF4,
@@ -45,14 +57,6 @@ from shimmy_ros.core.model import (
     fvm_params,
 )
 from shimmy_ros.core.params import WHEELS, Config
-
-# --- state layout (the only home outside core/model.py) --------------------------------------
-STEER_ANGLE = slice(WHEEL_OFFSET, WHEEL_OFFSET + 20, 5)  # θ per wheel (FL, FR, RL, RR) [rad]
-STEER_RATE = slice(WHEEL_OFFSET + 1, WHEEL_OFFSET + 20, 5)  # θ' [rad/s]
-SLIP_ANGLE = slice(WHEEL_OFFSET + 2, WHEEL_OFFSET + 20, 5)  # α [rad]
-NES_Y = slice(WHEEL_OFFSET + 3, WHEEL_OFFSET + 20, 5)  # NES mass position y [m]
-NES_Y_RATE = slice(WHEEL_OFFSET + 4, WHEEL_OFFSET + 20, 5)  # y' [m/s]
-V_Y, YAW_RATE, POS_X, POS_Y, HEADING = range(5)  # body states [m/s, rad/s, m, m, rad]
 
 
 @dataclass(frozen=True)

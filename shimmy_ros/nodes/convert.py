@@ -22,7 +22,7 @@ from geometry_msgs.msg import PoseStamped, TwistStamped
 from rosgraph_msgs.msg import Clock
 from shimmy_msgs.msg import BodyState, NesStates, ShimmyEstimate, SteeringCommand, WheelStates
 
-from shimmy_ros.core.vehicle import (
+from shimmy_ros.core.layout import (
     HEADING,
     NES_Y,
     NES_Y_RATE,
@@ -35,7 +35,7 @@ from shimmy_ros.core.vehicle import (
     YAW_RATE,
 )
 
-# the state layout is the core's (shimmy_ros.core.vehicle); short local names
+# the state layout is the core's (shimmy_ros.core.layout); short local names
 THETA, THETA_RATE, ALPHA = STEER_ANGLE, STEER_RATE, SLIP_ANGLE
 I_VY, I_WZ, I_X, I_Y, I_PSI = V_Y, YAW_RATE, POS_X, POS_Y, HEADING
 
