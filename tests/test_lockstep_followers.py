@@ -64,6 +64,17 @@ def test_cdr_header_refuses_what_it_cannot_read() -> None:
     assert cdr_header(data[:4] + data[4:12] + b"\xff\xff\x00\x00" + data[16:]) is None  # string past the end
 
 
+def _capture(node: Any) -> tuple[list[Any], list[tuple[Any, ...]]]:
+    """Replace the node's output and ack publishers by lists: (messages sent, acks as
+    (stamp s, ns, grant s, ns, commanded))."""
+    sent: list[Any] = []
+    acks: list[tuple[Any, ...]] = []
+    node.pub.publish = sent.append
+    node.step_ack.pub.publish = lambda m: acks.append(
+        (m.stamp.sec, m.stamp.nanosec, m.grant.sec, m.grant.nanosec, m.commanded))
+    return sent, acks
+
+
 def test_steer_by_wire_serialized_states_give_the_same_commands_and_acks(ctx: Any) -> None:
     from geometry_msgs.msg import Twist
     from rclpy.serialization import serialize_message
@@ -74,11 +85,7 @@ def test_steer_by_wire_serialized_states_give_the_same_commands_and_acks(ctx: An
     runs = []
     for raw in (False, True):
         node = SteerByWire(context=ctx)
-        sent: list[Any] = []
-        acks: list[tuple[int, int, int, int, bool]] = []
-        node.pub.publish = sent.append  # type: ignore[method-assign,assignment]
-        node.step_ack.pub.publish = lambda m, acks=acks: acks.append(  # type: ignore[method-assign,assignment]
-            (m.stamp.sec, m.stamp.nanosec, m.grant.sec, m.grant.nanosec, m.commanded))
+        sent, acks = _capture(node)
         try:
             for k in range(600):  # 3 s at 200 Hz; the simulation restarts at k = 400
                 t = (k if k < 400 else k - 400) * 0.005
@@ -108,11 +115,7 @@ def test_estimator_serialized_states_give_the_same_estimates_and_acks(ctx: Any) 
     runs = []
     for raw in (False, True):
         node = ShimmyEstimatorNode(context=ctx)
-        sent: list[Any] = []
-        acks: list[tuple[int, int, int, int]] = []
-        node.pub.publish = sent.append  # type: ignore[method-assign,assignment]
-        node.step_ack.pub.publish = lambda m, acks=acks: acks.append(  # type: ignore[method-assign,assignment]
-            (m.stamp.sec, m.stamp.nanosec, m.grant.sec, m.grant.nanosec))
+        sent, acks = _capture(node)
         try:
             for k in range(1000):
                 t = k * 0.005

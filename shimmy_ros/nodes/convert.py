@@ -22,22 +22,12 @@ from geometry_msgs.msg import PoseStamped, TwistStamped
 from rosgraph_msgs.msg import Clock
 from shimmy_msgs.msg import BodyState, NesStates, ShimmyEstimate, SteeringCommand, WheelStates
 
-from shimmy_ros.core.layout import (
-    HEADING,
-    NES_Y,
-    NES_Y_RATE,
-    POS_X,
-    POS_Y,
-    SLIP_ANGLE,
-    STEER_ANGLE,
-    STEER_RATE,
-    V_Y,
-    YAW_RATE,
-)
+from shimmy_ros.core import layout
 
 # the state layout is the core's (shimmy_ros.core.layout); short local names
-THETA, THETA_RATE, ALPHA = STEER_ANGLE, STEER_RATE, SLIP_ANGLE
-I_VY, I_WZ, I_X, I_Y, I_PSI = V_Y, YAW_RATE, POS_X, POS_Y, HEADING
+THETA, THETA_RATE, ALPHA = layout.STEER_ANGLE, layout.STEER_RATE, layout.SLIP_ANGLE
+I_VY, I_WZ, I_X, I_Y, I_PSI = layout.V_Y, layout.YAW_RATE, layout.POS_X, layout.POS_Y, layout.HEADING
+NES_Y, NES_Y_RATE = layout.NES_Y, layout.NES_Y_RATE
 
 
 # --- time ------------------------------------------------------------------------------------
