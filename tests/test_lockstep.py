@@ -154,3 +154,15 @@ def test_holds_agrees_with_waiting_for() -> None:
         for k in range(0, 60):
             t = k * P
             assert bar.holds(t) == bool(bar.waiting_for(t)), (ev, t)
+
+
+def test_a_simulation_waits_only_for_the_followers_of_its_own_namespace() -> None:
+    from shimmy_ros.nodes.lockstep import same_vehicle
+
+    assert same_vehicle("/steer_by_wire/step_ack", "/")
+    assert same_vehicle("/recorder/step_ack", "")
+    assert same_vehicle("/car2/steer_by_wire/step_ack", "/car2")
+    assert same_vehicle("/fleet/car2/ctrl/step_ack", "/fleet/car2/")
+    assert not same_vehicle("/car2/steer_by_wire/step_ack", "/")  # another vehicle's follower
+    assert not same_vehicle("/steer_by_wire/step_ack", "/car2")
+    assert not same_vehicle("/fleet/car2/ctrl/step_ack", "/fleet")

@@ -217,6 +217,15 @@ def cdr_header(data: bytes) -> tuple[int, int, int] | None:
 _HEADER = struct.Struct("<iII")
 
 
+def same_vehicle(ack_topic: str, namespace: str) -> bool:
+    """Is ``ack_topic`` (``<follower namespace>/<follower>/step_ack``) a follower of the simulation
+    in ``namespace``? Followers of one vehicle share its namespace (``-r __ns:=/car2`` on every node
+    of that vehicle), so two namespaced simulations on one domain do not wait for each other's
+    followers."""
+    follower_ns = "/".join(ack_topic.rstrip("/").split("/")[:-2])
+    return "/" + follower_ns.strip("/") == "/" + namespace.strip("/")
+
+
 def cdr_stamp_ns(data: bytes) -> int | None:
     """The leading ``builtin_interfaces/Time`` (a Header's stamp, or Clock.clock) of a serialized
     message, in ns; None if too short."""
@@ -515,8 +524,9 @@ class AckHub:
             names = self.node.get_topic_names_and_types()
         except Exception:  # context shutting down
             return new
+        ns = self.node.get_namespace()
         for name, types in names:
-            if name in self.subs or ACK_TYPE not in types:
+            if name in self.subs or ACK_TYPE not in types or not same_vehicle(name, ns):
                 continue
             events = SubscriptionEventCallbacks(liveliness=functools.partial(self._on_liveliness, name))
             self.subs[name] = self.node.create_subscription(
