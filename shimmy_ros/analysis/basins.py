@@ -31,7 +31,14 @@ import numpy as np
 from shimmy_ros.analysis.errors import AnalysisError
 from shimmy_ros.analysis.sweep import SweepEngine, SweepError
 from shimmy_ros.analysis.tables import write_json
-from shimmy_ros.analysis.targets import TargetRule, compute_targets, is_high, settle
+from shimmy_ros.analysis.targets import (
+    TargetRule,
+    compute_targets,
+    high_threshold,
+    is_high,
+    reference_amplitude,
+    settle,
+)
 from shimmy_ros.cli_common import (
     Command,
     add_config_arguments,
@@ -148,11 +155,12 @@ def basin_section(cfg: Config, section: str = "theta_rate", speed: float = 20.0,
     t_start = time.perf_counter()
     m_s = cfg.nes.m_s
     w2, zs = cfg.nes.K_NES / m_s, cfg.nes.C_NES / m_s
-    tr = compute_targets(cfg, [w2], [zs], speed, boundary_rule or TargetRule(dt=rule.dt),
-                         which=("A_s", "A_dis", "A_BOA"))
+    br = boundary_rule or TargetRule(dt=rule.dt)
+    a_ref = reference_amplitude(cfg, speed, br)
+    tr = compute_targets(cfg, [w2], [zs], speed, br, a_ref, which=("A_s", "A_dis", "A_BOA"))
     A_s = float(tr.values["A_s"][0])
     low = bool(tr.flags["low_exists"][0])
-    thr = max(rule.a_floor, rule.gap * A_s) if low else rule.a_floor
+    thr = float(high_threshold(A_s, low, a_ref, rule))
     x = _axis(x0, x1, n)
     y = _axis(y0, y1, n)
     mirror = bool(symmetric and x0 == -x1 and y0 == -y1)

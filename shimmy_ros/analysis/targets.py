@@ -120,6 +120,21 @@ def settle(X: np.ndarray, P: np.ndarray, rule: TargetRule) -> RunStats:
     return half_window_stats(X, P, rule.t_end, rule.window, rule.dt, rule.limit)
 
 
+def high_threshold(A_s: np.ndarray | float, low_exists: np.ndarray | bool, a_ref: float,
+                   rule: TargetRule) -> np.ndarray:
+    """The amplitude [rad] from which a run counts as on a high attractor: ``gap · A_s`` where the
+    low response exists, never below ``a_floor``, and — where a reference LCO exists (``a_ref > 0``)
+    — never above the geometric mean ``sqrt(A_s · a_ref)`` of the low response and the LCO. The cap
+    matters only where the low response is itself large (ε near ``eps_good``): there ``gap · A_s``
+    would lie above the large cycle and no run would count as high (the one-column artefact of the
+    30 × 30 map at ζ_s = 5.69, docs/nes_design.md)."""
+    a = np.nan_to_num(np.asarray(A_s, dtype=float))
+    thr = rule.gap * a
+    if a_ref > 0:
+        thr = np.minimum(thr, np.sqrt(a * a_ref))
+    return np.where(low_exists, np.maximum(rule.a_floor, thr), rule.a_floor)
+
+
 def is_high(st: Steady, thr: np.ndarray | float, rule: TargetRule) -> np.ndarray:
     """The high-attractor test: A2 ≥ thr and not decaying, or diverged."""
     steady = st.a2 >= (1.0 - rule.rtol_trend) * st.a1
@@ -211,7 +226,7 @@ def compute_targets(cfg: Config, omega_s2: Sequence[float] | np.ndarray, zeta_s:
         low_exists = np.isfinite(eps) & (eps < rule.eps_good)
     else:
         low_exists = np.nan_to_num(A_s, nan=1.0) < rule.a_floor
-    thr = np.where(low_exists, np.maximum(rule.a_floor, rule.gap * np.nan_to_num(A_s)), rule.a_floor)
+    thr = high_threshold(A_s, low_exists, a_ref, rule)
     hi_run = st.take(slice(n, None))
     high_at_d = is_high(hi_run, thr, rule) & low_exists
     A_high = np.where(hi_run.status == OK, hi_run.amplitude, np.nan)
