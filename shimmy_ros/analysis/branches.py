@@ -135,14 +135,20 @@ def hysteresis_intervals(speeds: FloatSeq, a_up: FloatSeq, a_down: FloatSeq,
     with np.errstate(invalid="ignore"):
         diff = np.abs(np.log(up / dn)) > math.log1p(rtol)
     diff &= np.isfinite(up) & np.isfinite(dn)
-    out: list[tuple[float, float]] = []
+    return [(float(u[i]), float(u[j])) for i, j in true_runs(diff)]
+
+
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last) indices of every run of consecutive True values of ``mask``."""
+    m = np.asarray(mask, dtype=bool)
+    out: list[tuple[int, int]] = []
     i = 0
-    while i < u.size:
-        if diff[i]:
+    while i < m.size:
+        if m[i]:
             j = i
-            while j + 1 < u.size and diff[j + 1]:
+            while j + 1 < m.size and m[j + 1]:
                 j += 1
-            out.append((float(u[i]), float(u[j])))
+            out.append((i, j))
             i = j + 1
         else:
             i += 1

@@ -31,6 +31,7 @@ from shimmy_ros.analysis.bifurcation import (
     sws_bifurcation,
     vehicle_bifurcation,
 )
+from shimmy_ros.analysis.branches import true_runs
 from shimmy_ros.analysis.nes_study import NesGrid, Robustness, nes_grid, robustness
 from shimmy_ros.analysis.tables import Table, write_json
 from shimmy_ros.analysis.timeseries import paper_cases, vehicle_history
@@ -511,18 +512,7 @@ def _stable_ranges(points: dict[str, Any]) -> list[tuple[float, float]]:
     """Speed ranges of the consecutive stable points of one branch."""
     u = np.asarray(points["u"], dtype=float)
     s = np.asarray(points["stable"], dtype=bool)
-    out: list[tuple[float, float]] = []
-    i = 0
-    while i < u.size:
-        if s[i]:
-            j = i
-            while j + 1 < u.size and s[j + 1]:
-                j += 1
-            out.append((float(min(u[i], u[j])), float(max(u[i], u[j]))))
-            i = j + 1
-        else:
-            i += 1
-    return out
+    return [(float(min(u[i], u[j])), float(max(u[i], u[j]))) for i, j in true_runs(s)]
 
 
 def _attractor_kinds(csv_path: Path) -> dict[str, list[float]]:
