@@ -20,7 +20,8 @@
    the published count, messages the middleware reports lost, stale-command events and the
    largest gap between steering commands (in simulation time). ``--lockstep-only`` runs only this.
 
-Every run uses a ROS_DOMAIN_ID of its own (tests/rosproc.py) and localhost discovery.
+Every run uses a ROS_DOMAIN_ID of its own (tests/rosproc.py) and localhost discovery. What the
+suite's messages and lock-step protocol allow with no work at all: benchmarks/bench_lockstep_floor.py.
 """
 
 from __future__ import annotations
