@@ -75,61 +75,70 @@ def _capture(node: Any) -> tuple[list[Any], list[tuple[Any, ...]]]:
     return sent, acks
 
 
+def _typed_and_serialized(make_node: Any, inputs: list[Any], on_typed: str, on_raw: str,
+                          summary: Any) -> list[tuple[list[Any], list[tuple[Any, ...]]]]:
+    """Feed the same messages to a fresh node twice, typed (``on_typed``) and serialized
+    (``on_raw``); per run (summary of each message sent, acks)."""
+    from rclpy.serialization import serialize_message
+
+    runs = []
+    for raw in (False, True):
+        node = make_node()
+        sent, acks = _capture(node)
+        try:
+            for item in inputs:
+                if callable(item):  # an action between messages (e.g. a /cmd_vel)
+                    item(node)
+                elif raw:
+                    getattr(node, on_raw)(serialize_message(item))
+                else:
+                    getattr(node, on_typed)(item)
+        finally:
+            node.destroy_node()
+        runs.append(([summary(m) for m in sent], acks))
+    return runs
+
+
 def test_steer_by_wire_serialized_states_give_the_same_commands_and_acks(ctx: Any) -> None:
     from geometry_msgs.msg import Twist
-    from rclpy.serialization import serialize_message
     from shimmy_msgs.msg import BodyState
 
     from shimmy_ros.nodes.steer_by_wire import SteerByWire
 
-    runs = []
-    for raw in (False, True):
-        node = SteerByWire(context=ctx)
-        sent, acks = _capture(node)
-        try:
-            for k in range(600):  # 3 s at 200 Hz; the simulation restarts at k = 400
-                t = (k if k < 400 else k - 400) * 0.005
-                if k in (10, 420):
-                    tw = Twist()
-                    tw.angular.z = 0.1
-                    node._on_cmd_vel(tw)
-                b = _stamped(BodyState, t, "world")
-                b.v_x, b.yaw_rate, b.y, b.heading = 20.0, 0.02 * math.sin(t), 0.01 * t, 0.001 * k
-                if raw:
-                    node._on_body_raw(serialize_message(b))
-                else:
-                    node._on_body(b)
-        finally:
-            node.destroy_node()
-        runs.append(([(m.header.stamp.sec, m.header.stamp.nanosec, tuple(m.steer_reference)) for m in sent], acks))
+    def cmd_vel(node: Any) -> None:
+        tw = Twist()
+        tw.angular.z = 0.1
+        node._on_cmd_vel(tw)
+
+    inputs: list[Any] = []
+    for k in range(600):  # 3 s at 200 Hz; the simulation restarts at k = 400
+        t = (k if k < 400 else k - 400) * 0.005
+        if k in (10, 420):
+            inputs.append(cmd_vel)
+        b = _stamped(BodyState, t, "world")
+        b.v_x, b.yaw_rate, b.y, b.heading = 20.0, 0.02 * math.sin(t), 0.01 * t, 0.001 * k
+        inputs.append(b)
+    runs = _typed_and_serialized(lambda: SteerByWire(context=ctx), inputs, "_on_body", "_on_body_raw",
+                                 lambda m: (m.header.stamp.sec, m.header.stamp.nanosec, tuple(m.steer_reference)))
     assert len(runs[0][0]) > 100 and len(runs[0][1]) > 100
     assert runs[1] == runs[0]
 
 
 def test_estimator_serialized_states_give_the_same_estimates_and_acks(ctx: Any) -> None:
-    from rclpy.serialization import serialize_message
     from shimmy_msgs.msg import WheelStates
 
     from shimmy_ros.nodes.shimmy_estimator import ShimmyEstimatorNode
 
-    runs = []
-    for raw in (False, True):
-        node = ShimmyEstimatorNode(context=ctx)
-        sent, acks = _capture(node)
-        try:
-            for k in range(1000):
-                t = k * 0.005
-                w = _stamped(WheelStates, t, "base_link")
-                a = 0.03 * math.exp(-0.2 * t) * math.sin(2 * math.pi * 7.0 * t)
-                w.steer_angle = np.array([a, -a, 0.5 * a, 0.0])
-                if raw:
-                    node._on_wheels_raw(serialize_message(w))
-                else:
-                    node._on_wheels(w)
-        finally:
-            node.destroy_node()
-        runs.append(([(m.header.stamp.sec, m.header.stamp.nanosec, tuple(m.amplitude), tuple(m.frequency),
-                       tuple(m.trend), tuple(m.alarm_level)) for m in sent], acks))
+    inputs = []
+    for k in range(1000):
+        t = k * 0.005
+        w = _stamped(WheelStates, t, "base_link")
+        a = 0.03 * math.exp(-0.2 * t) * math.sin(2 * math.pi * 7.0 * t)
+        w.steer_angle = np.array([a, -a, 0.5 * a, 0.0])
+        inputs.append(w)
+    runs = _typed_and_serialized(lambda: ShimmyEstimatorNode(context=ctx), inputs, "_on_wheels", "_on_wheels_raw",
+                                 lambda m: (m.header.stamp.sec, m.header.stamp.nanosec, tuple(m.amplitude),
+                                            tuple(m.frequency), tuple(m.trend), tuple(m.alarm_level)))
     assert len(runs[0][0]) == 50 and any(f > 0 for e in runs[0][0] for f in e[3])
     assert runs[1] == runs[0]
 
