@@ -163,9 +163,12 @@ def role_sim(node: Any, cycles: int, lock: bool, followers: list[str]) -> str:
             for t in EVERY_4TH:
                 pubs[t].publish(payload(k, SIZES[t]))
         absorb(acks.take(0))
+        held_since = time.monotonic()
         while lock and not free(k):
             waits += 1
             absorb(acks.take(1_000_000_000))
+            if time.monotonic() - held_since > 60.0:
+                raise SystemExit(f"sim: held 60 s at cycle {k} (grants {grant}, command {command}): a follower is gone")
     wall, cpu = time.perf_counter() - w0, cpu_s() - c0
     return f"rtf {cycles * PERIOD / wall:.2f} cpu_us {1e6 * cpu / cycles:.0f} waits {waits}"
 
