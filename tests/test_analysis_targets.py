@@ -216,7 +216,7 @@ def test_boa_curve_at_every_speed() -> None:
 
 # -- the isola from the continuation beside the brute-force isola ----------------------------------
 def test_isola_comparison_summary_counts_and_leaves_censored_ends_out() -> None:
-    from shimmy_ros.analysis.nes_optimise import IsolaComparison
+    from shimmy_ros.analysis.nes_optimise import IsolaComparison, isola_summary_text
 
     nan = float("nan")
     cont = {"u_is_min": np.array([[12.65, 14.4, nan]]), "u_is_max": np.array([[29.39, 22.7, nan]])}
@@ -228,6 +228,9 @@ def test_isola_comparison_summary_counts_and_leaves_censored_ends_out() -> None:
     assert s["u_is_min"]["max_abs_diff"] == pytest.approx(0.225)
     assert s["u_is_max"]["n_compared"] == 2 and s["u_is_max"]["max_abs_diff"] == pytest.approx(6.2)
     assert s["u_is_max"]["n_within_u_tol"] == 1
+    text = isola_summary_text(s)  # the line of the command's output and of the report
+    assert text.startswith("both find it at 2, continuation only 0, brute force only 1, neither 0;")
+    assert "u_is_max: max difference 6.2 m/s, 1 of 2 within 0.25 m/s" in text
 
 
 def test_isola_map_bad_sub_grid_names_the_value() -> None:

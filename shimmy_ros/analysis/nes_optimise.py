@@ -17,7 +17,7 @@ import argparse
 import math
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -137,6 +137,14 @@ class IsolaComparison:
                 row.update({f"{k}_bf": float(v[i, j]) for k, v in self.bruteforce.items()})
                 rows.append(row)
         return Table.from_rows(rows, {"omega_s2": "1/(m s)^2", "zeta_s": "1/s"})
+
+
+def isola_summary_text(sm: Mapping[str, Any]) -> str:
+    """One line of :meth:`IsolaComparison.summary` (the command's output and the report)."""
+    ends = "; ".join(f"{e}: max difference {sm[e]['max_abs_diff']:.3g} m/s, {sm[e]['n_within_u_tol']} of "
+                     f"{sm[e]['n_compared']} within {sm['u_tol']:g} m/s" for e in ("u_is_min", "u_is_max"))
+    return (f"both find it at {sm['both']}, continuation only {sm['continuation_only']}, brute force only "
+            f"{sm['bruteforce_only']}, neither {sm['neither']}; {ends}")
 
 
 def isola_map(cfg: Config, maps: TargetMaps, every: int = 4, engine: SweepEngine | None = None,
@@ -574,12 +582,8 @@ def summary_text(data: dict[str, Any]) -> str:
     ic = data.get("isola_continuation")
     if ic:
         sm = ic["summary"]
-        ends = "; ".join(f"{e} max |diff| {sm[e]['max_abs_diff']:.3g} m/s, {sm[e]['n_within_u_tol']} of "
-                         f"{sm[e]['n_compared']} within u_tol = {sm['u_tol']:g}" for e in ("u_is_min", "u_is_max"))
         lines.append(f"  isola from the continuation on {sm['n_designs']} designs ({ic['engine']}, "
-                     f"{ic['seconds']:.0f} s): both find it {sm['both']}, continuation only "
-                     f"{sm['continuation_only']}, brute force only {sm['bruteforce_only']}, neither "
-                     f"{sm['neither']}; {ends}")
+                     f"{ic['seconds']:.0f} s): {isola_summary_text(sm)}")
     if data.get("boa_curve"):
         lines.append("  A_BOA vs speed (configuration's NES): " + ", ".join(
             f"{r['speed']:g}: {r['A_BOA']:.4g}" for r in data["boa_curve"]) + " rad")
@@ -633,10 +637,7 @@ def report_section(results_dir: str | Path = "out/nes_optimise", basins_dir: str
         if ic:
             sm = ic["summary"]
             md.append(f"| isola from the continuation on {sm['n_designs']} designs (`--isola continuation`) | - | "
-                      f"both find it at {sm['both']}, continuation only {sm['continuation_only']}, brute force only "
-                      f"{sm['bruteforce_only']}; " + "; ".join(
-                          f"{e}: max difference {sm[e]['max_abs_diff']:.3g} m/s, {sm[e]['n_within_u_tol']} of "
-                          f"{sm[e]['n_compared']} within {sm['u_tol']:g} m/s" for e in ("u_is_min", "u_is_max")) + " |")
+                      f"{isola_summary_text(sm)} |")
         sc = d.get("step_check") or {}
         if sc:
             md.append(f"\nStep check: {sc['n_points']} designs at dt = {sc['dt'] * 1e3:g} ms and "
