@@ -86,3 +86,18 @@ def test_recorder_finds_the_tf_schema() -> None:
     schema = build_schema("tf2_msgs/msg/TFMessage")
     assert schema.startswith("geometry_msgs/TransformStamped[] transforms")
     assert "MSG: geometry_msgs/TransformStamped" in schema and "MSG: geometry_msgs/Quaternion" in schema
+
+
+def test_state_encoder_packs_only_what_is_published() -> None:
+    """mirrors / clock False: pose, twist, tf / clock are neither packed nor returned; the state
+    messages are the same bytes, and a later full call is the same as a fresh encoder's."""
+    rng = np.random.default_rng(5)
+    args = [(0.005 * k, rng.normal(size=25), rng.normal(size=4), rng.normal(size=4), 0.3, rng.normal(size=4),
+             (True, True, False, True), 20.0, 0) for k in range(3)]
+    enc = convert.StateEncoder("world", "base_link")
+    part = enc.encode(*args[0], mirrors=False, clock=False)
+    full = convert.StateEncoder("world", "base_link").encode(*args[0])
+    assert set(part) == {"wheels", "nes", "body"}
+    assert all(part[k] == full[k] for k in part)
+    assert set(enc.encode(*args[1], mirrors=False)) == {"wheels", "nes", "body", "clock"}
+    assert enc.encode(*args[2]) == convert.StateEncoder("world", "base_link").encode(*args[2])

@@ -453,15 +453,16 @@ class ChassisSim(ParameterNode):
         self._note_recoveries(v.recoveries - n_rec)
         t = v.time
         # hand-written CDR (convert.StateEncoder): publishing bytes skips building message objects
+        mirrors = self._states_published % self.st.pose_every == 0  # pose_rate (from the initial state on)
         b = self.encoder.encode(t, v.state, fy, v.steer_reference, v.nes_lever, fnes, v.nes_enabled, v.speed,
-                                status)
+                                status, mirrors=mirrors, clock=clock)
         # the body state first: steer_by_wire computes its command from it (the lock-step round trip
         # starts while the rest is published); then the wheel states (the estimator, the recorder's acks)
         self.pub_body.publish(b["body"])
         self.pub_wheels.publish(b["wheels"])
         self._pub_times.append(time.monotonic())
         self.pub_nes.publish(b["nes"])
-        if self._states_published % self.st.pose_every == 0:  # pose_rate (from the initial state on)
+        if mirrors:
             self.pub_pose.publish(b["pose"])
             self.pub_twist.publish(b["twist"])
             self.pub_tf.publish(b["tf"])

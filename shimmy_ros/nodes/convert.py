@@ -220,45 +220,45 @@ class StateEncoder:
         self._clock = bytearray(_CDR_LE + bytes(8))
         self._enabled: tuple[bool, ...] | None = None
 
-    @staticmethod
-    def _stamp(t: float) -> bytes:
-        ns = int(round(t * 1e9))
-        return _STAMP.pack(ns // 1_000_000_000, ns % 1_000_000_000)
-
     def encode(self, t: float, x: np.ndarray, lateral_force: np.ndarray, steer_reference: np.ndarray,
                nes_l: float, nes_force: np.ndarray, enabled: Sequence[bool], u: float,
-               status: int = 0) -> dict[str, bytes]:
-        """Bytes per message kind: wheels, nes, body (with ``status``), pose, twist, clock, tf."""
+               status: int = 0, mirrors: bool = True, clock: bool = True) -> dict[str, bytes]:
+        """Bytes per message kind: wheels, nes, body (with ``status``); pose, twist and tf if
+        ``mirrors``; clock if ``clock`` (what is not published this cycle is not packed)."""
         sec, nsec = divmod(int(round(t * 1e9)), 1_000_000_000)
         pack_stamp = _STAMP.pack_into
-        wheels, nes, body, pose, tf, twist, clock = (self._wheels, self._nes, self._body, self._pose, self._tfb,
-                                                     self._twist, self._clock)
-        for buf in (wheels, nes, body, pose, twist, clock):
+        wheels, nes, body = self._wheels, self._nes, self._body
+        for buf in (wheels, nes, body):
             pack_stamp(buf, 4, sec, nsec)
-        pack_stamp(tf, 8, sec, nsec)
         # plain floats and struct: for 4-element fields faster than numpy operations
         xl = x.tolist()
-        th, thd, al = xl[THETA], xl[THETA_RATE], xl[ALPHA]
-        _WHEELS.pack_into(wheels, self._wb, *th, *thd, *al, *_floats(lateral_force),
+        _WHEELS.pack_into(wheels, self._wb, *xl[THETA], *xl[THETA_RATE], *xl[ALPHA], *_floats(lateral_force),
                           *_floats(steer_reference))
-        lf = float(nes_l)
-        ey = [y - lf * t_ for y, t_ in zip(xl[NES_Y], th, strict=True)]  # e_y = y − lθ (nes_stroke)
-        eyd = [y - lf * t_ for y, t_ in zip(xl[NES_Y_RATE], thd, strict=True)]
-        _NES.pack_into(nes, self._wb, *ey, *eyd, *_floats(nes_force))
+        ey, eyd = nes_stroke(x, float(nes_l))
+        _NES.pack_into(nes, self._wb, *ey.tolist(), *eyd.tolist(), *_floats(nes_force))
         en = tuple(enabled)
         if en != self._enabled:
             off = self._wb + 96
             nes[off:off + 4] = bytes(bool(e) for e in en)
             self._enabled = en
         vy, wz, px, py, psi = xl[I_VY], xl[I_WZ], xl[I_X], xl[I_Y], xl[I_PSI]
-        qz, qw = math.sin(0.5 * psi), math.cos(0.5 * psi)
         u = float(u)
         _BODY.pack_into(body, self._ww, u, vy, wz, px, py, wrap_angle(psi), psi, status)
-        _POSE.pack_into(pose, self._ww, px, py, 0.0, 0.0, 0.0, qz, qw)
-        _POSE.pack_into(tf, self._tf, px, py, 0.0, 0.0, 0.0, qz, qw)
-        _TWIST.pack_into(twist, self._wb, u, vy, 0.0, 0.0, 0.0, wz)
-        return {"wheels": bytes(wheels), "nes": bytes(nes), "body": bytes(body), "pose": bytes(pose),
-                "tf": bytes(tf), "twist": bytes(twist), "clock": bytes(clock)}
+        out = {"wheels": bytes(wheels), "nes": bytes(nes), "body": bytes(body)}
+        if mirrors:
+            pose, tf, twist = self._pose, self._tfb, self._twist
+            pack_stamp(pose, 4, sec, nsec)
+            pack_stamp(twist, 4, sec, nsec)
+            pack_stamp(tf, 8, sec, nsec)
+            qz, qw = math.sin(0.5 * psi), math.cos(0.5 * psi)
+            _POSE.pack_into(pose, self._ww, px, py, 0.0, 0.0, 0.0, qz, qw)
+            _POSE.pack_into(tf, self._tf, px, py, 0.0, 0.0, 0.0, qz, qw)
+            _TWIST.pack_into(twist, self._wb, u, vy, 0.0, 0.0, 0.0, wz)
+            out.update(pose=bytes(pose), tf=bytes(tf), twist=bytes(twist))
+        if clock:
+            pack_stamp(self._clock, 4, sec, nsec)
+            out["clock"] = bytes(self._clock)
+        return out
 
 
 def _floats(a: np.ndarray | Sequence[float]) -> list[float]:
