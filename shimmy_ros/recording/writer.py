@@ -177,6 +177,7 @@ class TopicInfo:
 
 
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
+_MESSAGE_OPCODE = int(Opcode.MESSAGE)
 
 
 class _FastAppend:
@@ -201,9 +202,10 @@ class _FastAppend:
     def for_writer(cls, writer: Writer) -> _FastAppend | None:
         try:
             fast = cls(writer)
-            buf = fast.chunk.record_writer._buffer
-            ok = (fast.chunk is not None and hasattr(buf, "tell") and hasattr(fast.chunk, "message_indices")
-                  and hasattr(fast.stats, "channel_message_counts") and int(Opcode.MESSAGE) == 0x05)
+            if fast.chunk is None:  # an unchunked writer
+                return None
+            ok = (hasattr(fast.chunk.record_writer._buffer, "tell") and hasattr(fast.chunk, "message_indices")
+                  and hasattr(fast.stats, "channel_message_counts"))
         except (AttributeError, TypeError, ValueError):
             return None
         return fast if ok else None
@@ -228,7 +230,7 @@ class _FastAppend:
         pos = buf.tell()
         index.records.append((log_time, pos))
         cb.num_messages += 1
-        buf.write(_MESSAGE_HEAD.pack(0x05, 22 + len(data), channel_id, 0, log_time, publish_time))
+        buf.write(_MESSAGE_HEAD.pack(_MESSAGE_OPCODE, 22 + len(data), channel_id, 0, log_time, publish_time))
         buf.write(data)
         if pos + 31 + len(data) > self.chunk_size:
             self.finalize()
