@@ -172,6 +172,7 @@ FAST_SPIN_PERIOD = 2e-3  # s of wall time: longest single wait of the lock-step 
 FAST_SERVE_PERIOD = 10e-3
 DISCOVER_PERIOD = 0.5  # s of wall time between graph queries for new followers' ack topics
 WAIT_SETTLE = 0.5  # s the wait_for_subscribers condition must hold before the start
+DUPLICATE_SETTLE = 1.5  # s of wall time the start-up looks for another simulation on the domain
 
 
 @dataclass(frozen=True)
@@ -656,8 +657,23 @@ class ChassisSim(ParameterNode):
             self._other_publishers = found
         return found
 
+    def refuse_duplicate_at_start(self, executor: Executor, stop: StopFlag) -> None:
+        """The start-up check of :meth:`check_other_publishers`, repeated for ``DUPLICATE_SETTLE`` s
+        of wall time while the executor runs discovery: a simulation already on the domain is found
+        once DDS has discovered it, which on a busy machine takes longer than this node's own
+        start-up (then the check at one instant missed it and the second simulation only logged it)."""
+        if self.st.allow_other_publishers:
+            self.check_other_publishers(startup=True)
+            return
+        end = time.monotonic() + DUPLICATE_SETTLE
+        while True:
+            self.check_other_publishers(startup=True)  # raises ConfigError (exit 2) when found
+            if stop or time.monotonic() >= end:
+                return
+            executor.spin_once(timeout_sec=0.1)
+
     def run(self, executor: Executor, stop: StopFlag) -> int:
-        self.check_other_publishers(startup=True)
+        self.refuse_duplicate_at_start(executor, stop)
         self.wait_for_subscribers(executor, stop)
         self.wait_for_followers(executor, stop)
         self._publish()  # the initial state at t = 0
